@@ -1,0 +1,546 @@
+//! The fused Motion Optimization loss and its gradient with respect to the normalised features.
+//!
+//! For one sequence with features `x = z·std + mean` and joints `p = R(x)`:
+//!
+//! * `L_traj = Σ_t σ_traj(t) ‖p_t,root − c_traj(t)‖ / Σ_t σ_traj(t)`
+//! * `L_pose = Σ_t σ_pose(t) (1/J) Σ_j ‖Align(p_t, c_pose(t), c_traj(t))_j − p_t,j‖ / Σ_t σ_pose(t)`
+//! * `L = α L_traj + (1−α) L_pose` with `α = L_traj / (L_traj + L_pose)` held constant.
+//!
+//! Distances are in metres (KIT millimetres are divided by 1000). The per-frame pose term
+//! is the mean joint distance, so both terms share a unit and the adaptive α compares like
+//! with like. The gradient is exact (reverse mode written out by hand) and is non-zero
+//! only in the dims that move joints: rotation velocity, root velocity, root height and
+//! root-relative positions.
+
+use ndarray::{
+    Array1, Array3, ArrayView1, ArrayView2, ArrayView3, ArrayView4, ArrayViewMut2, Axis,
+};
+use rayon::prelude::*;
+
+use crate::align::align_offset;
+use crate::error::{check_same, KinError, Result};
+use crate::recover::{check_features, rotate_inverse_y};
+use crate::skeleton::Skeleton;
+
+/// Control signals of a batch: trajectory points and full poses with their frame masks.
+#[derive(Debug, Clone, Copy)]
+pub struct Controls<'a> {
+    /// Pelvis targets `[B, T, 3]` (skeleton units).
+    pub traj: ArrayView3<'a, f32>,
+    /// Which frames have a trajectory target `[B, T]`.
+    pub traj_mask: ArrayView2<'a, bool>,
+    /// Keyframe poses `[B, T, J, 3]` (skeleton units; placed by Align).
+    pub pose: ArrayView4<'a, f32>,
+    /// Which frames have a keyframe pose `[B, T]`.
+    pub pose_mask: ArrayView2<'a, bool>,
+}
+
+/// What [`guidance_loss_grad`] returns.
+#[derive(Debug, Clone)]
+pub struct GuidanceOutput {
+    /// `L_traj` per sequence (m); 0 where a sequence has no trajectory frame.
+    pub l_traj: Array1<f32>,
+    /// `L_pose` per sequence (m); 0 where a sequence has no pose frame.
+    pub l_pose: Array1<f32>,
+    /// The adaptive weight `α` per sequence.
+    pub alpha: Array1<f32>,
+    /// `∂L/∂z`, shaped like `z`.
+    pub grad: Array3<f32>,
+}
+
+/// The adaptive weight of the paper: `L_traj / (L_traj + L_pose)`, ½ when both are zero.
+#[inline]
+#[must_use]
+pub fn adaptive_alpha(l_traj: f64, l_pose: f64) -> f64 {
+    let total = l_traj + l_pose;
+    if total > 0.0 {
+        l_traj / total
+    } else {
+        0.5
+    }
+}
+
+fn check_controls(c: &Controls, batch: usize, frames: usize, n_joints: usize) -> Result<()> {
+    check_same(
+        "traj",
+        c.traj.shape(),
+        "[B, T, 3] of z",
+        &[batch, frames, 3],
+    )?;
+    check_same(
+        "traj_mask",
+        c.traj_mask.shape(),
+        "[B, T] of z",
+        &[batch, frames],
+    )?;
+    check_same(
+        "pose",
+        c.pose.shape(),
+        "[B, T, J, 3] of z",
+        &[batch, frames, n_joints, 3],
+    )?;
+    check_same(
+        "pose_mask",
+        c.pose_mask.shape(),
+        "[B, T] of z",
+        &[batch, frames],
+    )?;
+    for ((b, t), &on) in c.traj_mask.indexed_iter() {
+        for k in 0..3 {
+            let v = c.traj[[b, t, k]];
+            if on && !v.is_finite() {
+                return Err(KinError::NonFinite {
+                    arg: "traj",
+                    index: vec![b, t, k],
+                    value: f64::from(v),
+                });
+            }
+        }
+    }
+    for ((b, t), &on) in c.pose_mask.indexed_iter() {
+        if !on {
+            continue;
+        }
+        for j in 0..n_joints {
+            for k in 0..3 {
+                let v = c.pose[[b, t, j, k]];
+                if !v.is_finite() {
+                    return Err(KinError::NonFinite {
+                        arg: "pose",
+                        index: vec![b, t, j, k],
+                        value: f64::from(v),
+                    });
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Rotation `R_t` of frame t as (cos θ, sin θ) of the recovered heading θ = 2a, with
+/// `R_t(v) = (cosθ vx − sinθ vz, vy, sinθ vx + cosθ vz)` (the inverse-quaternion rotation
+/// of `recover_from_ric`).
+#[inline]
+fn transpose_apply(cos: f32, sin: f32, g: [f32; 3]) -> [f32; 3] {
+    [cos * g[0] + sin * g[2], g[1], -sin * g[0] + cos * g[2]]
+}
+
+#[inline]
+fn d_rotate_da(cos: f32, sin: f32, v: [f32; 3]) -> [f32; 3] {
+    // d/da of R(2a) v.
+    [
+        -2.0 * sin * v[0] - 2.0 * cos * v[2],
+        0.0,
+        2.0 * cos * v[0] - 2.0 * sin * v[2],
+    ]
+}
+
+#[inline]
+fn dot3(a: [f32; 3], b: [f32; 3]) -> f32 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// Loss and gradient of one sequence; writes `∂L/∂x` (de-normalised features) into `dx`.
+#[allow(clippy::too_many_arguments)]
+fn sequence(
+    b: usize,
+    x: &[f32],
+    dim: usize,
+    frames: usize,
+    skel: &Skeleton,
+    c: &Controls,
+    mut dx: ArrayViewMut2<f32>,
+) -> (f32, f32, f32) {
+    let n_joints = skel.n_joints();
+    let unit = skel.units_per_metre;
+    let row = |t: usize| &x[t * dim..(t + 1) * dim];
+
+    // Forward: heading, root path and joints.
+    let mut cs = vec![(1.0f32, 0.0f32); frames]; // (cos a, sin a)
+    let mut rot = vec![(1.0f32, 0.0f32); frames]; // (cos θ, sin θ), θ = 2a
+    let mut joints = vec![[0.0f32; 3]; frames * n_joints];
+    let mut angle = 0.0f64;
+    let (mut root_x, mut root_z) = (0.0f64, 0.0f64);
+    for t in 0..frames {
+        let (s, co) = (angle as f32).sin_cos();
+        cs[t] = (co, s);
+        rot[t] = (1.0 - 2.0 * s * s, 2.0 * co * s);
+        let r = row(t);
+        if t > 0 {
+            let prev = row(t - 1);
+            let step = rotate_inverse_y(co, s, [prev[1], 0.0, prev[2]]);
+            root_x += f64::from(step[0]);
+            root_z += f64::from(step[2]);
+        }
+        let (rx, rz) = (root_x as f32, root_z as f32);
+        joints[t * n_joints] = [rx, r[3], rz];
+        for j in 1..n_joints {
+            let base = 4 + 3 * (j - 1);
+            let p = rotate_inverse_y(co, s, [r[base], r[base + 1], r[base + 2]]);
+            joints[t * n_joints + j] = [p[0] + rx, p[1], p[2] + rz];
+        }
+        angle += f64::from(r[0]);
+    }
+
+    // Losses.
+    let root = |t: usize| joints[t * n_joints];
+    let (mut traj_sum, mut traj_n) = (0.0f64, 0usize);
+    let (mut pose_sum, mut pose_n) = (0.0f64, 0usize);
+    let mut traj_dirs = vec![[0.0f32; 3]; frames];
+    let mut pose_dirs = vec![[0.0f32; 3]; frames * n_joints];
+    for t in 0..frames {
+        let traj_point =
+            c.traj_mask[[b, t]].then(|| [c.traj[[b, t, 0]], c.traj[[b, t, 1]], c.traj[[b, t, 2]]]);
+        if let Some(target) = traj_point {
+            let p = root(t);
+            let d = [
+                (p[0] - target[0]) / unit,
+                (p[1] - target[1]) / unit,
+                (p[2] - target[2]) / unit,
+            ];
+            let n = dot3(d, d).sqrt();
+            traj_sum += f64::from(n);
+            traj_n += 1;
+            if n > 0.0 {
+                traj_dirs[t] = [d[0] / n, d[1] / n, d[2] / n];
+            }
+        }
+        if c.pose_mask[[b, t]] {
+            let pose_root = [
+                c.pose[[b, t, 0, 0]],
+                c.pose[[b, t, 0, 1]],
+                c.pose[[b, t, 0, 2]],
+            ];
+            let delta = align_offset(root(t), pose_root, traj_point);
+            let mut frame_sum = 0.0f64;
+            for j in 0..n_joints {
+                let p = joints[t * n_joints + j];
+                let e = [
+                    (c.pose[[b, t, j, 0]] + delta[0] - p[0]) / unit,
+                    (c.pose[[b, t, j, 1]] + delta[1] - p[1]) / unit,
+                    (c.pose[[b, t, j, 2]] + delta[2] - p[2]) / unit,
+                ];
+                let n = dot3(e, e).sqrt();
+                frame_sum += f64::from(n);
+                if n > 0.0 {
+                    pose_dirs[t * n_joints + j] = [e[0] / n, e[1] / n, e[2] / n];
+                }
+            }
+            pose_sum += frame_sum / n_joints as f64;
+            pose_n += 1;
+        }
+    }
+    let l_traj = if traj_n > 0 {
+        traj_sum / traj_n as f64
+    } else {
+        0.0
+    };
+    let l_pose = if pose_n > 0 {
+        pose_sum / pose_n as f64
+    } else {
+        0.0
+    };
+    let alpha = adaptive_alpha(l_traj, l_pose);
+
+    // Backward: ∂L/∂p for every joint-frame.
+    let mut g = vec![[0.0f32; 3]; frames * n_joints];
+    if traj_n > 0 {
+        let w = (alpha / traj_n as f64) as f32 / unit;
+        for t in 0..frames {
+            let d = traj_dirs[t];
+            let gt = &mut g[t * n_joints];
+            for k in 0..3 {
+                gt[k] += w * d[k];
+            }
+        }
+    }
+    if pose_n > 0 {
+        let w = ((1.0 - alpha) / (pose_n as f64 * n_joints as f64)) as f32 / unit;
+        for t in 0..frames {
+            if !c.pose_mask[[b, t]] {
+                continue;
+            }
+            let follows_root = !c.traj_mask[[b, t]];
+            let (mut sx, mut sz) = (0.0f32, 0.0f32);
+            for j in 0..n_joints {
+                let n = pose_dirs[t * n_joints + j];
+                let gj = &mut g[t * n_joints + j];
+                for k in 0..3 {
+                    gj[k] -= w * n[k];
+                }
+                sx += n[0];
+                sz += n[2];
+            }
+            if follows_root {
+                // Align moved the pose with the generated root's x/z.
+                g[t * n_joints][0] += w * sx;
+                g[t * n_joints][2] += w * sz;
+            }
+        }
+    }
+
+    // Backward through recover_from_ric.
+    let mut suffix = [0.0f32; 2]; // Σ_{t' ≥ t} ∂L/∂root_xz(t')
+    let mut heading = vec![0.0f32; frames]; // ∂L/∂a_t
+    for t in (0..frames).rev() {
+        let (cos, sin) = rot[t];
+        let (co, s) = cs[t];
+        let _ = (co, s);
+        let r = row(t);
+        let mut dxt = dx.row_mut(t);
+        let mut da = 0.0f32;
+        let (mut gx, mut gz) = (0.0f32, 0.0f32);
+        for j in 0..n_joints {
+            let gj = g[t * n_joints + j];
+            gx += gj[0];
+            gz += gj[2];
+            if j == 0 {
+                dxt[3] += gj[1];
+                continue;
+            }
+            let base = 4 + 3 * (j - 1);
+            let v = [r[base], r[base + 1], r[base + 2]];
+            let back = transpose_apply(cos, sin, gj);
+            dxt[base] += back[0];
+            dxt[base + 1] += back[1];
+            dxt[base + 2] += back[2];
+            da += dot3(gj, d_rotate_da(cos, sin, v));
+        }
+        suffix[0] += gx;
+        suffix[1] += gz;
+        if t > 0 {
+            let prev = row(t - 1);
+            let u = [prev[1], 0.0, prev[2]];
+            let h = [suffix[0], 0.0, suffix[1]];
+            let back = transpose_apply(cos, sin, h);
+            let mut dprev = dx.row_mut(t - 1);
+            dprev[1] += back[0];
+            dprev[2] += back[2];
+            da += dot3(h, d_rotate_da(cos, sin, u));
+        }
+        heading[t] = da;
+    }
+    // a_t = Σ_{s<t} x_s[0]  ⇒  ∂L/∂x_s[0] = Σ_{t>s} ∂L/∂a_t.
+    let mut acc = 0.0f32;
+    for s in (0..frames).rev() {
+        dx[[s, 0]] += acc;
+        acc += heading[s];
+    }
+    (l_traj as f32, l_pose as f32, alpha as f32)
+}
+
+/// `L_traj`, `L_pose`, `α` and `∂L/∂z` for a batch of normalised features `z` `[B, T, D]`.
+///
+/// # Errors
+/// [`KinError::Shape`]/[`KinError::Mismatch`] for inconsistent shapes, [`KinError::NonFinite`]
+/// for NaN/inf in `z`, `mean`, `std` or in a controlled entry of the controls.
+pub fn guidance_loss_grad(
+    z: ArrayView3<f32>,
+    mean: ArrayView1<f32>,
+    std: ArrayView1<f32>,
+    controls: &Controls,
+    skel: &Skeleton,
+) -> Result<GuidanceOutput> {
+    check_features("z", &z, skel)?;
+    let (batch, frames, dim) = z.dim();
+    check_same("mean", mean.shape(), "[D] of z", &[dim])?;
+    check_same("std", std.shape(), "[D] of z", &[dim])?;
+    check_controls(controls, batch, frames, skel.n_joints())?;
+    let used = skel.layout().position_dims();
+    for (arg, v) in [("mean", &mean), ("std", &std)] {
+        if let Some(d) = (0..used).find(|&d| !v[d].is_finite()) {
+            return Err(KinError::NonFinite {
+                arg,
+                index: vec![d],
+                value: f64::from(v[d]),
+            });
+        }
+    }
+
+    let mut grad = Array3::<f32>::zeros((batch, frames, dim));
+    let results: Vec<(f32, f32, f32)> = grad
+        .axis_iter_mut(Axis(0))
+        .into_par_iter()
+        .zip(z.axis_iter(Axis(0)).into_par_iter())
+        .enumerate()
+        .map(|(b, (mut gz, zb))| -> Result<(f32, f32, f32)> {
+            // De-normalise only the dims that move joints.
+            let mut x = vec![0.0f32; frames * dim];
+            for t in 0..frames {
+                for d in 0..used {
+                    let v = zb[[t, d]];
+                    if !v.is_finite() {
+                        return Err(KinError::NonFinite {
+                            arg: "z",
+                            index: vec![b, t, d],
+                            value: f64::from(v),
+                        });
+                    }
+                    x[t * dim + d] = v * std[d] + mean[d];
+                }
+            }
+            let losses = sequence(b, &x, dim, frames, skel, controls, gz.view_mut());
+            for mut row in gz.outer_iter_mut() {
+                for d in 0..used {
+                    row[d] *= std[d];
+                }
+            }
+            Ok(losses)
+        })
+        .collect::<Result<_>>()?;
+    let pick =
+        |f: fn(&(f32, f32, f32)) -> f32| Array1::from(results.iter().map(f).collect::<Vec<_>>());
+    Ok(GuidanceOutput {
+        l_traj: pick(|r| r.0),
+        l_pose: pick(|r| r.1),
+        alpha: pick(|r| r.2),
+        grad,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::recover::recover_joints;
+    use crate::skeleton::HUMANML3D;
+    use ndarray::{Array2, Array4};
+    use rand::{Rng, SeedableRng};
+
+    fn random(shape: (usize, usize, usize), seed: u64) -> Array3<f32> {
+        let mut rng = rand_pcg::Pcg32::seed_from_u64(seed);
+        Array3::from_shape_fn(shape, |_| rng.random_range(-0.5..0.5))
+    }
+
+    /// Loss by recovering joints with the forward kernel, for finite differences.
+    fn loss_of(z: &Array3<f32>, c: &Controls, alpha: &[f32]) -> Vec<f64> {
+        let j = recover_joints(z.view(), &HUMANML3D).unwrap();
+        let (b, t) = (z.shape()[0], z.shape()[1]);
+        (0..b)
+            .map(|bi| {
+                let (mut lt, mut nt, mut lp, mut np) = (0.0, 0, 0.0, 0);
+                for ti in 0..t {
+                    let p0 = [j[[bi, ti, 0, 0]], j[[bi, ti, 0, 1]], j[[bi, ti, 0, 2]]];
+                    let tp = c.traj_mask[[bi, ti]].then(|| {
+                        [
+                            c.traj[[bi, ti, 0]],
+                            c.traj[[bi, ti, 1]],
+                            c.traj[[bi, ti, 2]],
+                        ]
+                    });
+                    if let Some(tp) = tp {
+                        lt += f64::from(
+                            dot3(
+                                [p0[0] - tp[0], p0[1] - tp[1], p0[2] - tp[2]],
+                                [p0[0] - tp[0], p0[1] - tp[1], p0[2] - tp[2]],
+                            )
+                            .sqrt(),
+                        );
+                        nt += 1;
+                    }
+                    if c.pose_mask[[bi, ti]] {
+                        let pr = [
+                            c.pose[[bi, ti, 0, 0]],
+                            c.pose[[bi, ti, 0, 1]],
+                            c.pose[[bi, ti, 0, 2]],
+                        ];
+                        let d = align_offset(p0, pr, tp);
+                        let mut s = 0.0;
+                        for ji in 0..22 {
+                            let e: Vec<f32> = (0..3)
+                                .map(|k| c.pose[[bi, ti, ji, k]] + d[k] - j[[bi, ti, ji, k]])
+                                .collect();
+                            s += f64::from((e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt());
+                        }
+                        lp += s / 22.0;
+                        np += 1;
+                    }
+                }
+                let lt = if nt > 0 { lt / f64::from(nt) } else { 0.0 };
+                let lp = if np > 0 { lp / f64::from(np) } else { 0.0 };
+                f64::from(alpha[bi]) * lt + (1.0 - f64::from(alpha[bi])) * lp
+            })
+            .collect()
+    }
+
+    #[test]
+    fn gradient_matches_finite_differences() {
+        let (b, t) = (2, 12);
+        let z = random((b, t, 263), 1);
+        let traj = random((b, t, 3), 2) * 2.0;
+        let pose = Array4::from_shape_fn((b, t, 22, 3), |(bi, ti, ji, k)| {
+            ((bi * 7 + ti * 3 + ji * 5 + k) % 11) as f32 * 0.1 - 0.5
+        });
+        let traj_mask = Array2::from_shape_fn((b, t), |(bi, ti)| (ti + bi) % 3 == 0);
+        let pose_mask = Array2::from_shape_fn((b, t), |(bi, ti)| (ti + 2 * bi) % 4 == 1);
+        let c = Controls {
+            traj: traj.view(),
+            traj_mask: traj_mask.view(),
+            pose: pose.view(),
+            pose_mask: pose_mask.view(),
+        };
+        let mean = Array1::<f32>::zeros(263);
+        let std = Array1::<f32>::ones(263);
+        let out = guidance_loss_grad(z.view(), mean.view(), std.view(), &c, &HUMANML3D).unwrap();
+        let alpha = out.alpha.to_vec();
+        let eps = 1e-2f32;
+        for &(bi, ti, d) in &[
+            (0, 0, 0),
+            (0, 3, 1),
+            (1, 5, 2),
+            (0, 7, 3),
+            (1, 2, 10),
+            (0, 9, 40),
+            (1, 10, 66),
+            (0, 1, 0),
+        ] {
+            let mut zp = z.clone();
+            zp[[bi, ti, d]] += eps;
+            let mut zm = z.clone();
+            zm[[bi, ti, d]] -= eps;
+            let fd = (loss_of(&zp, &c, &alpha)[bi] - loss_of(&zm, &c, &alpha)[bi])
+                / (2.0 * f64::from(eps));
+            let an = f64::from(out.grad[[bi, ti, d]]);
+            assert!(
+                (fd - an).abs() < 2e-3 * (1.0 + fd.abs()),
+                "dim ({bi},{ti},{d}): fd {fd} vs analytic {an}"
+            );
+        }
+        assert!(out
+            .grad
+            .slice(ndarray::s![.., .., 67..])
+            .iter()
+            .all(|&v| v == 0.0));
+    }
+
+    #[test]
+    fn no_controls_give_zero_loss_and_gradient() {
+        let z = random((1, 5, 263), 3);
+        let traj = Array3::<f32>::zeros((1, 5, 3));
+        let pose = Array4::<f32>::zeros((1, 5, 22, 3));
+        let none = Array2::from_elem((1, 5), false);
+        let c = Controls {
+            traj: traj.view(),
+            traj_mask: none.view(),
+            pose: pose.view(),
+            pose_mask: none.view(),
+        };
+        let out = guidance_loss_grad(
+            z.view(),
+            Array1::zeros(263).view(),
+            Array1::ones(263).view(),
+            &c,
+            &HUMANML3D,
+        )
+        .unwrap();
+        assert_eq!(out.l_traj[0], 0.0);
+        assert_eq!(out.l_pose[0], 0.0);
+        assert!(out.grad.iter().all(|&v| v == 0.0));
+    }
+
+    #[test]
+    fn alpha_is_the_share_of_the_trajectory_loss() {
+        assert_eq!(adaptive_alpha(1.0, 3.0), 0.25);
+        assert_eq!(adaptive_alpha(0.0, 0.0), 0.5);
+        assert_eq!(adaptive_alpha(2.0, 0.0), 1.0);
+    }
+}

@@ -1,0 +1,266 @@
+//! Control and foot-skating metrics of the GMD/OmniControl protocol, and the paper's Pose Dist.
+//!
+//! Distances are in metres whatever the skeleton's units (KIT millimetres are divided by 1000).
+
+use ndarray::{Array1, Array2, ArrayView2, ArrayView3, ArrayView4, Axis};
+use rayon::prelude::*;
+
+use crate::error::{check_same, KinError, Result};
+use crate::skeleton::Skeleton;
+
+/// Foot height (m) under which a foot may skate.
+pub const SKATE_HEIGHT: f64 = 0.05;
+/// Horizontal foot speed (m/s) above which a grounded foot skates.
+pub const SKATE_SPEED: f64 = 0.5;
+/// Frames of the moving average of the foot speed.
+pub const SKATE_WINDOW: usize = 5;
+/// Frame rate the skating protocol assumes (OmniControl hard-codes 20).
+pub const SKATE_FPS: f64 = 20.0;
+
+/// Share of frame transitions in which a foot skates (GMD/OmniControl `calculate_skating_ratio`).
+///
+/// A transition `t → t+1` skates when a watched foot is below 5 cm in both frames and its
+/// horizontal speed is above 0.5 m/s both on that transition and in a centred 5-frame mean
+/// (zero-padded, as `scipy.ndimage.uniform_filter1d(mode="constant")`).
+/// `lengths` limits each sequence to its first `lengths[b]` frames.
+///
+/// # Errors
+/// [`KinError::Shape`] for a joint count that is not the skeleton's or a length outside `2..=T`.
+pub fn skating_ratio(
+    joints: ArrayView4<f32>,
+    skel: &Skeleton,
+    lengths: Option<&[usize]>,
+) -> Result<Array1<f64>> {
+    let (batch, frames, n_joints, _) = joints.dim();
+    if n_joints != skel.n_joints() {
+        return Err(KinError::Shape {
+            arg: "joints",
+            expected: format!("{} joints", skel.n_joints()),
+            got: format!("{n_joints}"),
+        });
+    }
+    if let Some(l) = lengths {
+        if l.len() != batch {
+            return Err(KinError::Shape {
+                arg: "lengths",
+                expected: format!("{batch} lengths"),
+                got: format!("{}", l.len()),
+            });
+        }
+        if let Some(bad) = l.iter().find(|&&n| n < 2 || n > frames) {
+            return Err(KinError::Shape {
+                arg: "lengths",
+                expected: format!("lengths in 2..={frames}"),
+                got: format!("{bad}"),
+            });
+        }
+    } else if frames < 2 {
+        return Err(KinError::TooShort {
+            arg: "joints",
+            min: 2,
+            got: frames,
+        });
+    }
+    let unit = f64::from(skel.units_per_metre);
+    let ratios: Vec<f64> = joints
+        .axis_iter(Axis(0))
+        .into_par_iter()
+        .enumerate()
+        .map(|(b, seq)| {
+            let len = lengths.map_or(frames, |l| l[b]);
+            let steps = len - 1;
+            let mut skating = vec![false; steps];
+            for &foot in &skel.skating_feet {
+                let speed: Vec<f64> = (0..steps)
+                    .map(|t| {
+                        let dx = f64::from(seq[[t + 1, foot, 0]] - seq[[t, foot, 0]]) / unit;
+                        let dz = f64::from(seq[[t + 1, foot, 2]] - seq[[t, foot, 2]]) / unit;
+                        (dx * dx + dz * dz).sqrt() * SKATE_FPS
+                    })
+                    .collect();
+                let half = SKATE_WINDOW / 2;
+                for t in 0..steps {
+                    let lo = t.saturating_sub(half);
+                    let hi = (t + half).min(steps - 1);
+                    let mean = speed[lo..=hi].iter().sum::<f64>() / SKATE_WINDOW as f64;
+                    let low = |f: usize| f64::from(seq[[f, foot, 1]]) / unit < SKATE_HEIGHT;
+                    if low(t) && low(t + 1) && speed[t] > SKATE_SPEED && mean > SKATE_SPEED {
+                        skating[t] = true;
+                    }
+                }
+            }
+            skating.iter().filter(|&&s| s).count() as f64 / steps as f64
+        })
+        .collect();
+    Ok(Array1::from(ratios))
+}
+
+/// Per-sequence control rows `(traj_fail_20cm, traj_fail_50cm, kps_fail_20cm, kps_fail_50cm,
+/// mean_err)` of OmniControl's `calculate_trajectory_error` (strict mode).
+///
+/// `mask[b, t, j]` selects the controlled joint-frames. A sequence fails a threshold when
+/// any controlled entry is farther than it; the `kps` columns are the failing share of
+/// entries; `mean_err` is the mean distance (m). A sequence without any controlled entry
+/// gets NaN in every column (the metric is undefined there).
+///
+/// # Errors
+/// [`KinError::Mismatch`] when shapes disagree.
+pub fn control_errors(
+    joints: ArrayView4<f32>,
+    hint: ArrayView4<f32>,
+    mask: ArrayView3<bool>,
+    skel: &Skeleton,
+) -> Result<Array2<f64>> {
+    check_same("hint", hint.shape(), "joints", joints.shape())?;
+    check_same(
+        "mask",
+        mask.shape(),
+        "joints[..., :3]",
+        &joints.shape()[..3],
+    )?;
+    let unit = f64::from(skel.units_per_metre);
+    let rows: Vec<[f64; 5]> = joints
+        .axis_iter(Axis(0))
+        .into_par_iter()
+        .enumerate()
+        .map(|(b, seq)| {
+            let (mut count, mut over02, mut over05, mut sum) = (0usize, 0usize, 0usize, 0.0f64);
+            for ((t, j), &on) in mask.index_axis(Axis(0), b).indexed_iter() {
+                if !on {
+                    continue;
+                }
+                let mut d2 = 0.0;
+                for k in 0..3 {
+                    let d = f64::from(seq[[t, j, k]] - hint[[b, t, j, k]]) / unit;
+                    d2 += d * d;
+                }
+                let d = d2.sqrt();
+                count += 1;
+                sum += d;
+                over02 += usize::from(d > 0.2);
+                over05 += usize::from(d > 0.5);
+            }
+            if count == 0 {
+                return [f64::NAN; 5];
+            }
+            let n = count as f64;
+            [
+                f64::from(u8::from(over02 > 0)),
+                f64::from(u8::from(over05 > 0)),
+                over02 as f64 / n,
+                over05 as f64 / n,
+                sum / n,
+            ]
+        })
+        .collect();
+    let flat: Vec<f64> = rows.into_iter().flatten().collect();
+    Ok(Array2::from_shape_vec((joints.shape()[0], 5), flat).expect("five columns per sequence"))
+}
+
+/// The paper's Pose Dist per sequence: at each pose-controlled frame, subtract the pelvis
+/// from both the generated and the reference pose and average the joint distances (all `J`
+/// joints, metres); then average over the sequence's controlled frames. NaN for a sequence
+/// without pose-controlled frames.
+///
+/// # Errors
+/// [`KinError::Mismatch`] when shapes disagree.
+pub fn pose_dist(
+    joints: ArrayView4<f32>,
+    poses: ArrayView4<f32>,
+    pose_mask: ArrayView2<bool>,
+    skel: &Skeleton,
+) -> Result<Array1<f64>> {
+    check_same("poses", poses.shape(), "joints", joints.shape())?;
+    check_same(
+        "pose_mask",
+        pose_mask.shape(),
+        "joints[..., :2]",
+        &joints.shape()[..2],
+    )?;
+    let unit = f64::from(skel.units_per_metre);
+    let n_joints = joints.shape()[2];
+    let out: Vec<f64> = joints
+        .axis_iter(Axis(0))
+        .into_par_iter()
+        .enumerate()
+        .map(|(b, seq)| {
+            let (mut frames, mut total) = (0usize, 0.0f64);
+            for t in 0..seq.shape()[0] {
+                if !pose_mask[[b, t]] {
+                    continue;
+                }
+                let mut frame_sum = 0.0;
+                for j in 0..n_joints {
+                    let mut d2 = 0.0;
+                    for k in 0..3 {
+                        let g = f64::from(seq[[t, j, k]] - seq[[t, 0, k]]);
+                        let p = f64::from(poses[[b, t, j, k]] - poses[[b, t, 0, k]]);
+                        d2 += ((g - p) / unit).powi(2);
+                    }
+                    frame_sum += d2.sqrt();
+                }
+                total += frame_sum / n_joints as f64;
+                frames += 1;
+            }
+            if frames == 0 {
+                f64::NAN
+            } else {
+                total / frames as f64
+            }
+        })
+        .collect();
+    Ok(Array1::from(out))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::skeleton::HUMANML3D;
+    use ndarray::{Array3, Array4};
+
+    #[test]
+    fn a_sliding_grounded_foot_skates_and_a_lifted_one_does_not() {
+        let mut j = Array4::<f32>::zeros((2, 20, 22, 3));
+        for t in 0..20 {
+            j[[0, t, 10, 0]] = t as f32 * 0.05; // 1 m/s at 20 fps, on the ground
+            j[[1, t, 10, 0]] = t as f32 * 0.05;
+            j[[1, t, 10, 1]] = 0.2; // in the air
+            j[[0, t, 11, 1]] = 0.2;
+            j[[1, t, 11, 1]] = 0.2;
+        }
+        let r = skating_ratio(j.view(), &HUMANML3D, None).unwrap();
+        assert_eq!(r[0], 1.0);
+        assert_eq!(r[1], 0.0);
+    }
+
+    #[test]
+    fn control_rows_count_failures() {
+        let joints = Array4::<f32>::zeros((1, 4, 22, 3));
+        let mut hint = Array4::<f32>::zeros((1, 4, 22, 3));
+        let mut mask = Array3::from_elem((1, 4, 22), false);
+        hint[[0, 0, 0, 0]] = 0.1;
+        hint[[0, 1, 0, 0]] = 0.3;
+        hint[[0, 2, 0, 0]] = 0.6;
+        hint[[0, 3, 0, 0]] = 0.0;
+        for t in 0..4 {
+            mask[[0, t, 0]] = true;
+        }
+        let r = control_errors(joints.view(), hint.view(), mask.view(), &HUMANML3D).unwrap();
+        let row = r.row(0).to_vec();
+        assert_eq!(row[..4], [1.0, 1.0, 0.5, 0.25]);
+        assert!((row[4] - 0.25).abs() < 1e-7);
+    }
+
+    #[test]
+    fn pose_dist_ignores_translation() {
+        let joints = Array4::from_shape_fn((1, 3, 22, 3), |(_, t, j, k)| {
+            (j * 3 + k) as f32 * 0.01 + t as f32
+        });
+        let poses = Array4::from_shape_fn((1, 3, 22, 3), |(_, _, j, k)| {
+            (j * 3 + k) as f32 * 0.01 - 4.0
+        });
+        let mask = ndarray::Array2::from_elem((1, 3), true);
+        let d = pose_dist(joints.view(), poses.view(), mask.view(), &HUMANML3D).unwrap();
+        assert!(d[0] < 1e-6);
+    }
+}

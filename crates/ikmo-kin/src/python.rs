@@ -1,0 +1,250 @@
+//! The `ikmo._kin` extension module: thin pyo3 wrappers that release the GIL around each
+//! kernel. Shapes arrive already batched (`[B, T, ...]`) from `ikmo.kin`, which also turns
+//! torch tensors and other dtypes into float32 numpy arrays.
+
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyArray3, PyArray4, PyReadonlyArray1, PyReadonlyArray2,
+    PyReadonlyArray3, PyReadonlyArray4,
+};
+use pyo3::create_exception;
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::error::KinError;
+use crate::guidance::Controls;
+use crate::process::ProcessOptions;
+use crate::skeleton::Skeleton;
+
+create_exception!(
+    _kin,
+    KinematicsError,
+    PyValueError,
+    "Bad input to an ikmo-kin kernel (a ValueError)."
+);
+
+fn to_py(err: KinError) -> PyErr {
+    KinematicsError::new_err(err.to_string())
+}
+
+fn skeleton(name: &str) -> PyResult<&'static Skeleton> {
+    Skeleton::from_name(name).map_err(to_py)
+}
+
+/// Skeleton facts as a dict of plain Python values (the one source of the skeleton tables).
+#[pyfunction]
+fn skeleton_table<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyDict>> {
+    let s = skeleton(name)?;
+    let d = PyDict::new(py);
+    d.set_item("name", s.name)?;
+    d.set_item("joint_names", s.joint_names.to_vec())?;
+    d.set_item(
+        "parents",
+        s.parents
+            .iter()
+            .map(|p| p.map_or(-1, |v| v as i64))
+            .collect::<Vec<_>>(),
+    )?;
+    d.set_item("raw_offsets", s.raw_offsets.to_vec())?;
+    d.set_item(
+        "chains",
+        s.chains.iter().map(|c| c.to_vec()).collect::<Vec<_>>(),
+    )?;
+    d.set_item("feet_left", s.feet_left.to_vec())?;
+    d.set_item("feet_right", s.feet_right.to_vec())?;
+    d.set_item("face_joints", s.face_joints.to_vec())?;
+    d.set_item("lower_legs", s.lower_legs.to_vec())?;
+    d.set_item("skating_feet", s.skating_feet.to_vec())?;
+    d.set_item("units_per_metre", s.units_per_metre)?;
+    d.set_item("fps", s.fps)?;
+    d.set_item("max_frames", s.max_frames)?;
+    d.set_item("feature_dim", s.layout().dim)?;
+    d.set_item("position_dims", s.layout().position_dims())?;
+    d.set_item("target_offsets", s.target_offsets.map(<[[f32; 3]]>::to_vec))?;
+    d.set_item("contact_threshold", s.contact_threshold)?;
+    Ok(d)
+}
+
+/// Features `[B, T, D]` → joints `[B, T, J, 3]`.
+#[pyfunction]
+fn recover_joints<'py>(
+    py: Python<'py>,
+    features: PyReadonlyArray3<'py, f32>,
+    skeleton_name: &str,
+) -> PyResult<Bound<'py, PyArray4<f32>>> {
+    let skel = skeleton(skeleton_name)?;
+    let view = features.as_array();
+    let out = py
+        .detach(|| crate::recover::recover_joints(view, skel))
+        .map_err(to_py)?;
+    Ok(out.into_pyarray(py))
+}
+
+/// Joints `[B, T, J, 3]` → features `[B, T-1, D]` (float64).
+#[pyfunction]
+#[pyo3(signature = (joints, skeleton_name, target_offsets=None, contact_threshold=None))]
+fn features_from_joints<'py>(
+    py: Python<'py>,
+    joints: PyReadonlyArray4<'py, f32>,
+    skeleton_name: &str,
+    target_offsets: Option<PyReadonlyArray2<'py, f64>>,
+    contact_threshold: Option<f64>,
+) -> PyResult<Bound<'py, PyArray3<f64>>> {
+    let skel = skeleton(skeleton_name)?;
+    let mut opts = ProcessOptions::for_skeleton(skel);
+    if let Some(t) = target_offsets {
+        let t = t.as_array();
+        if t.shape() != [skel.n_joints(), 3] {
+            return Err(to_py(KinError::Shape {
+                arg: "target_offsets",
+                expected: format!("[{}, 3]", skel.n_joints()),
+                got: format!("{:?}", t.shape()),
+            }));
+        }
+        opts.target_offsets = Some(t.outer_iter().map(|r| [r[0], r[1], r[2]]).collect());
+    }
+    if let Some(c) = contact_threshold {
+        opts.contact_threshold = c;
+    }
+    let view = joints.as_array();
+    let out = py
+        .detach(|| crate::process::features_from_joints(view, skel, &opts))
+        .map_err(to_py)?;
+    Ok(out.into_pyarray(py))
+}
+
+/// Align keyframe poses onto the trajectory or the generated root (`[B, T, J, 3]`).
+#[pyfunction]
+fn align_pose<'py>(
+    py: Python<'py>,
+    gen_joints: PyReadonlyArray4<'py, f32>,
+    pose: PyReadonlyArray4<'py, f32>,
+    pose_mask: PyReadonlyArray2<'py, bool>,
+    traj: PyReadonlyArray3<'py, f32>,
+    traj_mask: PyReadonlyArray2<'py, bool>,
+) -> PyResult<Bound<'py, PyArray4<f32>>> {
+    let (g, p, pm, t, tm) = (
+        gen_joints.as_array(),
+        pose.as_array(),
+        pose_mask.as_array(),
+        traj.as_array(),
+        traj_mask.as_array(),
+    );
+    let out = py
+        .detach(|| crate::align::align_pose(g, p, pm, t, tm))
+        .map_err(to_py)?;
+    Ok(out.into_pyarray(py))
+}
+
+/// Foot-skating ratio per sequence `[B]`.
+#[pyfunction]
+#[pyo3(signature = (joints, skeleton_name, lengths=None))]
+fn skating_ratio<'py>(
+    py: Python<'py>,
+    joints: PyReadonlyArray4<'py, f32>,
+    skeleton_name: &str,
+    lengths: Option<Vec<usize>>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let skel = skeleton(skeleton_name)?;
+    let view = joints.as_array();
+    let out = py
+        .detach(|| crate::metrics::skating_ratio(view, skel, lengths.as_deref()))
+        .map_err(to_py)?;
+    Ok(out.into_pyarray(py))
+}
+
+/// Control error rows `[B, 5]`.
+#[pyfunction]
+fn control_errors<'py>(
+    py: Python<'py>,
+    joints: PyReadonlyArray4<'py, f32>,
+    hint: PyReadonlyArray4<'py, f32>,
+    mask: PyReadonlyArray3<'py, bool>,
+    skeleton_name: &str,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let skel = skeleton(skeleton_name)?;
+    let (j, h, m) = (joints.as_array(), hint.as_array(), mask.as_array());
+    let out = py
+        .detach(|| crate::metrics::control_errors(j, h, m, skel))
+        .map_err(to_py)?;
+    Ok(out.into_pyarray(py))
+}
+
+/// Pose Dist per sequence `[B]`.
+#[pyfunction]
+fn pose_dist<'py>(
+    py: Python<'py>,
+    joints: PyReadonlyArray4<'py, f32>,
+    poses: PyReadonlyArray4<'py, f32>,
+    pose_mask: PyReadonlyArray2<'py, bool>,
+    skeleton_name: &str,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let skel = skeleton(skeleton_name)?;
+    let (j, p, m) = (joints.as_array(), poses.as_array(), pose_mask.as_array());
+    let out = py
+        .detach(|| crate::metrics::pose_dist(j, p, m, skel))
+        .map_err(to_py)?;
+    Ok(out.into_pyarray(py))
+}
+
+type GuidanceArrays<'py> = (
+    Bound<'py, PyArray1<f32>>,
+    Bound<'py, PyArray1<f32>>,
+    Bound<'py, PyArray1<f32>>,
+    Bound<'py, PyArray3<f32>>,
+);
+
+/// `(l_traj [B], l_pose [B], alpha [B], grad [B, T, D])` of the Motion Optimization loss.
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+fn guidance_loss_grad<'py>(
+    py: Python<'py>,
+    z: PyReadonlyArray3<'py, f32>,
+    mean: PyReadonlyArray1<'py, f32>,
+    std: PyReadonlyArray1<'py, f32>,
+    traj: PyReadonlyArray3<'py, f32>,
+    traj_mask: PyReadonlyArray2<'py, bool>,
+    pose: PyReadonlyArray4<'py, f32>,
+    pose_mask: PyReadonlyArray2<'py, bool>,
+    skeleton_name: &str,
+) -> PyResult<GuidanceArrays<'py>> {
+    let skel = skeleton(skeleton_name)?;
+    let controls = Controls {
+        traj: traj.as_array(),
+        traj_mask: traj_mask.as_array(),
+        pose: pose.as_array(),
+        pose_mask: pose_mask.as_array(),
+    };
+    let (zv, mv, sv) = (z.as_array(), mean.as_array(), std.as_array());
+    let out = py
+        .detach(|| crate::guidance::guidance_loss_grad(zv, mv, sv, &controls, skel))
+        .map_err(to_py)?;
+    Ok((
+        out.l_traj.into_pyarray(py),
+        out.l_pose.into_pyarray(py),
+        out.alpha.into_pyarray(py),
+        out.grad.into_pyarray(py),
+    ))
+}
+
+/// Number of rayon worker threads the kernels use.
+#[pyfunction]
+fn num_threads() -> usize {
+    rayon::current_num_threads()
+}
+
+#[pymodule]
+fn _kin(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("KinematicsError", m.py().get_type::<KinematicsError>())?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add_function(wrap_pyfunction!(skeleton_table, m)?)?;
+    m.add_function(wrap_pyfunction!(recover_joints, m)?)?;
+    m.add_function(wrap_pyfunction!(features_from_joints, m)?)?;
+    m.add_function(wrap_pyfunction!(align_pose, m)?)?;
+    m.add_function(wrap_pyfunction!(skating_ratio, m)?)?;
+    m.add_function(wrap_pyfunction!(control_errors, m)?)?;
+    m.add_function(wrap_pyfunction!(pose_dist, m)?)?;
+    m.add_function(wrap_pyfunction!(guidance_loss_grad, m)?)?;
+    m.add_function(wrap_pyfunction!(num_threads, m)?)?;
+    Ok(())
+}
