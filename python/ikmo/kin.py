@@ -145,10 +145,13 @@ def features_from_joints(
     skeleton: str | Skeleton | None = None,
     target_offsets: Any = None,
     contact_threshold: float | None = None,
+    return_joints: bool = False,
 ) -> Any:
     """Global joints ``[..., T, 22, 3]`` → features ``[..., T-1, 263]`` (HumanML3D ``process_file``).
 
     ``target_offsets`` ``[J, 3]`` replaces the shipped target skeleton (required for KIT).
+    With ``return_joints`` also returns the retargeted, floored, origin-centred, +Z-facing
+    joints ``[..., T, J, 3]`` that the features encode (what :func:`recover_joints` gives back).
     """
     arr = _to_numpy(joints, "joints", float)
     if arr.ndim < 3 or arr.shape[-1] != 3:
@@ -163,10 +166,12 @@ def features_from_joints(
         if offsets.shape != (skel.n_joints, 3):
             raise ShapeError(f"target_offsets: expected shape ({skel.n_joints}, 3), got {offsets.shape}")
     try:
-        out = _require().features_from_joints(b.primary, skel.name, offsets, contact_threshold)
+        feats, positions = _require().features_from_joints(b.primary, skel.name, offsets, contact_threshold)
     except ValueError as e:
         _raise_from(e)
-    return b.give(out.astype(np.float32))
+    if return_joints:
+        return b.give(feats.astype(np.float32)), b.give(positions.astype(np.float32))
+    return b.give(feats.astype(np.float32))
 
 
 def align_pose(gen_joints: Any, pose: Any, pose_mask: Any, traj: Any, traj_mask: Any) -> Any:

@@ -13,7 +13,7 @@
 //! joints that start a side chain (the collars) store rotations relative to the root, not
 //! to their parent.
 
-use ndarray::{Array2, Array3, ArrayView2, ArrayView3, Axis};
+use ndarray::{Array2, Array3, ArrayView3, Axis};
 use rayon::prelude::*;
 
 use crate::error::{KinError, Result};
@@ -204,6 +204,19 @@ pub fn process_sequence(
     skel: &Skeleton,
     opts: &ProcessOptions,
 ) -> Result<Array2<f64>> {
+    process_sequence_with_positions(joints, skel, opts).map(|(f, _)| f)
+}
+
+/// Like [`process_sequence`], also returning the retargeted, floored, origin-centred and
+/// +Z-facing joints `[T, J, 3]` that the features encode (what `recover_joints` gives back).
+///
+/// # Errors
+/// As [`process_sequence`].
+pub fn process_sequence_with_positions(
+    joints: ArrayView3<f32>,
+    skel: &Skeleton,
+    opts: &ProcessOptions,
+) -> Result<(Array2<f64>, Array3<f64>)> {
     let (frames, n_joints, _) = joints.dim();
     if frames < 2 {
         return Err(KinError::TooShort {
@@ -343,7 +356,8 @@ pub fn process_sequence(
         row[layout.contacts + 2] = feet_r[t][0];
         row[layout.contacts + 3] = feet_r[t][1];
     }
-    Ok(data)
+    let positions = Array3::from_shape_fn((frames, n_joints, 3), |(t, j, k)| global[t][j][k]);
+    Ok((data, positions))
 }
 
 /// Features `[B, T-1, D]` of joint sequences `[B, T, J, 3]` (in the skeleton's units).
@@ -356,6 +370,18 @@ pub fn features_from_joints(
     skel: &Skeleton,
     opts: &ProcessOptions,
 ) -> Result<Array3<f64>> {
+    features_and_positions(joints, skel, opts).map(|(f, _)| f)
+}
+
+/// Features `[B, T-1, D]` and the normalised joints `[B, T, J, 3]` they encode.
+///
+/// # Errors
+/// As [`features_from_joints`].
+pub fn features_and_positions(
+    joints: ndarray::ArrayView4<f32>,
+    skel: &Skeleton,
+    opts: &ProcessOptions,
+) -> Result<(Array3<f64>, ndarray::Array4<f64>)> {
     let (batch, frames, n_joints, three) = joints.dim();
     if n_joints != skel.n_joints() || three != 3 {
         return Err(KinError::Shape {
@@ -371,41 +397,22 @@ pub fn features_from_joints(
             got: frames,
         });
     }
-    let rows: Vec<Array2<f64>> = joints
+    let rows: Vec<(Array2<f64>, Array3<f64>)> = joints
         .axis_iter(Axis(0))
         .into_par_iter()
         .enumerate()
         .map(|(b, seq)| {
             validate_sequence("joints", &seq, b)?;
-            process_sequence(seq, skel, opts)
+            process_sequence_with_positions(seq, skel, opts)
         })
         .collect::<Result<_>>()?;
     let mut out = Array3::<f64>::zeros((batch, frames - 1, skel.layout().dim));
-    for (mut dst, src) in out.outer_iter_mut().zip(rows) {
-        dst.assign(&src);
+    let mut pos = ndarray::Array4::<f64>::zeros((batch, frames, n_joints, 3));
+    for ((mut dst, mut dpos), (f, p)) in out.outer_iter_mut().zip(pos.outer_iter_mut()).zip(rows) {
+        dst.assign(&f);
+        dpos.assign(&p);
     }
-    Ok(out)
-}
-
-/// Convenience for one sequence given as a 2-D `[T, J*3]` view.
-///
-/// # Errors
-/// As [`process_sequence`].
-pub fn features_from_flat(
-    joints: ArrayView2<f32>,
-    skel: &Skeleton,
-    opts: &ProcessOptions,
-) -> Result<Array2<f64>> {
-    let frames = joints.shape()[0];
-    let owned = joints.to_owned();
-    let seq = owned
-        .into_shape_with_order((frames, skel.n_joints(), 3))
-        .map_err(|_| KinError::Shape {
-            arg: "joints",
-            expected: format!("[T, {}]", skel.n_joints() * 3),
-            got: format!("{:?}", joints.shape()),
-        })?;
-    process_sequence(seq.view(), skel, opts)
+    Ok((out, pos))
 }
 
 #[cfg(test)]

@@ -80,7 +80,8 @@ fn recover_joints<'py>(
     Ok(out.into_pyarray(py))
 }
 
-/// Joints `[B, T, J, 3]` → features `[B, T-1, D]` (float64).
+/// Joints `[B, T, J, 3]` → features `[B, T-1, D]` and the normalised joints `[B, T, J, 3]`
+/// they encode (both float64).
 #[pyfunction]
 #[pyo3(signature = (joints, skeleton_name, target_offsets=None, contact_threshold=None))]
 fn features_from_joints<'py>(
@@ -89,7 +90,7 @@ fn features_from_joints<'py>(
     skeleton_name: &str,
     target_offsets: Option<PyReadonlyArray2<'py, f64>>,
     contact_threshold: Option<f64>,
-) -> PyResult<Bound<'py, PyArray3<f64>>> {
+) -> PyResult<(Bound<'py, PyArray3<f64>>, Bound<'py, PyArray4<f64>>)> {
     let skel = skeleton(skeleton_name)?;
     let mut opts = ProcessOptions::for_skeleton(skel);
     if let Some(t) = target_offsets {
@@ -107,10 +108,10 @@ fn features_from_joints<'py>(
         opts.contact_threshold = c;
     }
     let view = joints.as_array();
-    let out = py
-        .detach(|| crate::process::features_from_joints(view, skel, &opts))
+    let (feats, pos) = py
+        .detach(|| crate::process::features_and_positions(view, skel, &opts))
         .map_err(to_py)?;
-    Ok(out.into_pyarray(py))
+    Ok((feats.into_pyarray(py), pos.into_pyarray(py)))
 }
 
 /// Align keyframe poses onto the trajectory or the generated root (`[B, T, J, 3]`).
