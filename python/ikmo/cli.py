@@ -21,6 +21,7 @@ app = typer.Typer(
 # Modules that contribute commands, in the order `ikmo --help` lists them.
 AREAS: list[str] = [
     "ikmo.kin_cli",
+    "ikmo.export.cli",
 ]
 
 for _module in AREAS:

@@ -39,5 +39,5 @@ pub use error::{KinError, Result};
 pub use guidance::{adaptive_alpha, guidance_loss_grad, Controls, GuidanceOutput};
 pub use metrics::{control_errors, pose_dist, skating_ratio};
 pub use process::{features_from_joints, process_sequence, ProcessOptions};
-pub use recover::{recover_joints, recover_sequence};
+pub use recover::recover_joints;
 pub use skeleton::{FeatureLayout, Skeleton, HUMANML3D, KIT};

@@ -69,27 +69,42 @@ pub fn skating_ratio(
         .map(|(b, seq)| {
             let len = lengths.map_or(frames, |l| l[b]);
             let steps = len - 1;
-            let mut skating = vec![false; steps];
-            for &foot in &skel.skating_feet {
-                let speed: Vec<f64> = (0..steps)
-                    .map(|t| {
-                        let dx = f64::from(seq[[t + 1, foot, 0]] - seq[[t, foot, 0]]) / unit;
-                        let dz = f64::from(seq[[t + 1, foot, 2]] - seq[[t, foot, 2]]) / unit;
-                        (dx * dx + dz * dz).sqrt() * SKATE_FPS
+            // Gather both feet once: [t][foot] = (x, y, z) in metres.
+            let seq = seq.as_standard_layout();
+            let data = seq.as_slice().expect("standard layout is contiguous");
+            let feet: Vec<[[f64; 3]; 2]> = data
+                .chunks_exact(3 * n_joints)
+                .take(len)
+                .map(|frame| {
+                    skel.skating_feet.map(|f| {
+                        let p = &frame[3 * f..3 * f + 3];
+                        [f64::from(p[0]) / unit, f64::from(p[1]) / unit, f64::from(p[2]) / unit]
                     })
-                    .collect();
-                let half = SKATE_WINDOW / 2;
-                for t in 0..steps {
-                    let lo = t.saturating_sub(half);
-                    let hi = (t + half).min(steps - 1);
-                    let mean = speed[lo..=hi].iter().sum::<f64>() / SKATE_WINDOW as f64;
-                    let low = |f: usize| f64::from(seq[[f, foot, 1]]) / unit < SKATE_HEIGHT;
-                    if low(t) && low(t + 1) && speed[t] > SKATE_SPEED && mean > SKATE_SPEED {
-                        skating[t] = true;
-                    }
+                })
+                .collect();
+            let mut speed = vec![[0.0f64; 2]; steps];
+            for (t, s) in speed.iter_mut().enumerate() {
+                for k in 0..2 {
+                    let dx = feet[t + 1][k][0] - feet[t][k][0];
+                    let dz = feet[t + 1][k][2] - feet[t][k][2];
+                    s[k] = (dx * dx + dz * dz).sqrt() * SKATE_FPS;
                 }
             }
-            skating.iter().filter(|&&s| s).count() as f64 / steps as f64
+            let half = SKATE_WINDOW / 2;
+            let mut count = 0usize;
+            for t in 0..steps {
+                let lo = t.saturating_sub(half);
+                let hi = (t + half).min(steps - 1);
+                let skates = (0..2).any(|k| {
+                    let grounded = feet[t][k][1] < SKATE_HEIGHT && feet[t + 1][k][1] < SKATE_HEIGHT;
+                    grounded && speed[t][k] > SKATE_SPEED && {
+                        let mean = speed[lo..=hi].iter().map(|s| s[k]).sum::<f64>() / SKATE_WINDOW as f64;
+                        mean > SKATE_SPEED
+                    }
+                });
+                count += usize::from(skates);
+            }
+            count as f64 / steps as f64
         })
         .collect();
     Ok(Array1::from(ratios))
@@ -119,19 +134,21 @@ pub fn control_errors(
         &joints.shape()[..3],
     )?;
     let unit = f64::from(skel.units_per_metre);
-    let rows: Vec<[f64; 5]> = joints
-        .axis_iter(Axis(0))
+    let (frames, n_joints) = (joints.shape()[1], joints.shape()[2]);
+    let rows: Vec<[f64; 5]> = (0..joints.shape()[0])
         .into_par_iter()
-        .enumerate()
-        .map(|(b, seq)| {
+        .map(|b| {
+            let seq = joints.index_axis(Axis(0), b);
+            let target = hint.index_axis(Axis(0), b);
+            let on = mask.index_axis(Axis(0), b);
+            let (seq, target) = (seq.as_standard_layout(), target.as_standard_layout());
+            let (seq, target) = (seq.as_slice().expect("contiguous"), target.as_slice().expect("contiguous"));
             let (mut count, mut over02, mut over05, mut sum) = (0usize, 0usize, 0usize, 0.0f64);
-            for ((t, j), &on) in mask.index_axis(Axis(0), b).indexed_iter() {
-                if !on {
-                    continue;
-                }
+            let mut visit = |t: usize, j: usize| {
                 let mut d2 = 0.0;
+                let e = 3 * (t * n_joints + j);
                 for k in 0..3 {
-                    let d = f64::from(seq[[t, j, k]] - hint[[b, t, j, k]]) / unit;
+                    let d = f64::from(seq[e + k] - target[e + k]) / unit;
                     d2 += d * d;
                 }
                 let d = d2.sqrt();
@@ -139,6 +156,19 @@ pub fn control_errors(
                 sum += d;
                 over02 += usize::from(d > 0.2);
                 over05 += usize::from(d > 0.5);
+            };
+            if let Some(flat) = on.as_slice() {
+                for (e, _) in flat.iter().enumerate().filter(|(_, &m)| m) {
+                    visit(e / n_joints, e % n_joints);
+                }
+            } else {
+                for t in 0..frames {
+                    for j in 0..n_joints {
+                        if on[[t, j]] {
+                            visit(t, j);
+                        }
+                    }
+                }
             }
             if count == 0 {
                 return [f64::NAN; 5];

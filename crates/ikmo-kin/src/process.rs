@@ -12,6 +12,11 @@
 //! to the identity (so frame 0's root-relative features are not turned to face +Z); and
 //! joints that start a side chain (the collars) store rotations relative to the root, not
 //! to their parent.
+//!
+//! One reference bug is fixed: the root rotation velocity is taken from the shortest-arc
+//! representative of the frame-to-frame rotation, so a heading that crosses ±180° no longer
+//! stores a wrong-way step (the reference's features then fail to recover the motion).
+//! Wherever the reference is right, the two agree.
 
 use ndarray::{Array2, Array3, ArrayView3, Axis};
 use rayon::prelude::*;
@@ -332,7 +337,11 @@ pub fn process_sequence_with_positions(
         let mut row = data.row_mut(t);
         let r_vel = quat::qmul(r_rot[t + 1], quat::qinv(r_rot[t]));
         let vel = quat::qrot(r_rot[t + 1], quat::sub(global[t + 1][0], global[t][0]));
-        row[layout.root_rot_vel] = r_vel[2].clamp(-1.0, 1.0).asin();
+        // The reference takes asin(y) whatever the sign of w, which turns a heading that
+        // crosses ±180° into a wrong-way step that recovery never undoes; taking the
+        // w ≥ 0 representative is the same wherever the reference is right.
+        let half_sin = if r_vel[0] < 0.0 { -r_vel[2] } else { r_vel[2] };
+        row[layout.root_rot_vel] = half_sin.clamp(-1.0, 1.0).asin();
         row[layout.root_lin_vel] = vel[0];
         row[layout.root_lin_vel + 1] = vel[2];
         row[layout.root_height] = ric[t][0][1];

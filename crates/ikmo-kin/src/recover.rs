@@ -5,7 +5,7 @@
 //! every other joint is its root-relative position turned the same way plus the root xz.
 //! Only the first `3J + 1` feature dims are read.
 
-use ndarray::{Array4, ArrayView2, ArrayView3, ArrayViewMut3, Axis};
+use ndarray::{Array4, ArrayView3, Axis};
 use rayon::prelude::*;
 
 use crate::error::{KinError, Result};
@@ -56,52 +56,33 @@ pub(crate) fn check_features(
     Ok(())
 }
 
-/// Recovers one sequence `[T, D]` into `out` `[T, J, 3]`.
-///
-/// # Errors
-/// [`KinError::NonFinite`] if a value that moves a joint is NaN or infinite (`index` is the
-/// `[frame, dim]` within this sequence).
-pub fn recover_sequence(
-    features: ArrayView2<f32>,
-    skel: &Skeleton,
-    mut out: ArrayViewMut3<f32>,
-) -> Result<()> {
+/// Recovers one sequence: `feats` is `[T, dim]` row-major, `out` is `[T, J, 3]` row-major.
+/// Returns the `[frame, dim]` of the first non-finite value that moves a joint, if any.
+fn recover_into(feats: &[f32], dim: usize, skel: &Skeleton, out: &mut [f32]) -> std::result::Result<(), (usize, usize, f32)> {
     let n_joints = skel.n_joints();
     let used = skel.layout().position_dims();
-    let frames = features.shape()[0];
-    let mut angle = 0.0f64; // running sum in double, as torch.cumsum accumulates
-    let mut root_x = 0.0f64;
-    let mut root_z = 0.0f64;
-    for t in 0..frames {
-        let row = features.row(t);
-        for d in 0..used {
-            let v = row[d];
-            if !v.is_finite() {
-                return Err(KinError::NonFinite {
-                    arg: "features",
-                    index: vec![t, d],
-                    value: f64::from(v),
-                });
-            }
+    let mut angle = 0.0f64; // running sums in double, as torch.cumsum accumulates
+    let (mut root_x, mut root_z) = (0.0f64, 0.0f64);
+    for (t, (row, dst)) in feats.chunks_exact(dim).zip(out.chunks_exact_mut(3 * n_joints)).enumerate() {
+        if let Some(d) = row[..used].iter().position(|v| !v.is_finite()) {
+            return Err((t, d, row[d]));
         }
-        let a = angle as f32;
-        let (s, c) = a.sin_cos();
+        let (s, c) = (angle as f32).sin_cos();
         if t > 0 {
-            let last = features.row(t - 1);
+            let last = &feats[(t - 1) * dim..];
             let step = rotate_inverse_y(c, s, [last[1], 0.0, last[2]]);
             root_x += f64::from(step[0]);
             root_z += f64::from(step[2]);
         }
         let (rx, rz) = (root_x as f32, root_z as f32);
-        out[[t, 0, 0]] = rx;
-        out[[t, 0, 1]] = row[3];
-        out[[t, 0, 2]] = rz;
-        for j in 1..n_joints {
-            let base = 4 + 3 * (j - 1);
-            let p = rotate_inverse_y(c, s, [row[base], row[base + 1], row[base + 2]]);
-            out[[t, j, 0]] = p[0] + rx;
-            out[[t, j, 1]] = p[1];
-            out[[t, j, 2]] = p[2] + rz;
+        dst[0] = rx;
+        dst[1] = row[3];
+        dst[2] = rz;
+        for (local, joint) in row[4..used].chunks_exact(3).zip(dst[3..].chunks_exact_mut(3)) {
+            let p = rotate_inverse_y(c, s, [local[0], local[1], local[2]]);
+            joint[0] = p[0] + rx;
+            joint[1] = p[1];
+            joint[2] = p[2] + rz;
         }
         angle += f64::from(row[0]);
     }
@@ -115,26 +96,20 @@ pub fn recover_sequence(
 /// [`KinError::NonFinite`] if a value that moves a joint is NaN/inf (index `[b, t, d]`).
 pub fn recover_joints(features: ArrayView3<f32>, skel: &Skeleton) -> Result<Array4<f32>> {
     check_features("features", &features, skel)?;
-    let (batch, frames, _) = features.dim();
-    let mut out = Array4::<f32>::zeros((batch, frames, skel.n_joints(), 3));
-    out.axis_iter_mut(Axis(0))
-        .into_par_iter()
-        .zip(features.axis_iter(Axis(0)).into_par_iter())
-        .enumerate()
-        .try_for_each(|(b, (dst, src))| {
-            recover_sequence(src, skel, dst).map_err(|e| match e {
-                KinError::NonFinite {
-                    arg,
-                    mut index,
-                    value,
-                } => {
-                    index.insert(0, b);
-                    KinError::NonFinite { arg, index, value }
-                }
-                other => other,
-            })
-        })?;
-    Ok(out)
+    let (batch, frames, dim) = features.dim();
+    let per_seq = frames * skel.n_joints() * 3;
+    let mut out = vec![0.0f32; batch * per_seq];
+    out.par_chunks_mut(per_seq).enumerate().try_for_each(|(b, dst)| {
+        let seq = features.index_axis(Axis(0), b);
+        let seq = seq.as_standard_layout();
+        let src = seq.as_slice().expect("standard layout is contiguous");
+        recover_into(src, dim, skel, dst).map_err(|(t, d, v)| KinError::NonFinite {
+            arg: "features",
+            index: vec![b, t, d],
+            value: f64::from(v),
+        })
+    })?;
+    Ok(Array4::from_shape_vec((batch, frames, skel.n_joints(), 3), out).expect("length matches the shape"))
 }
 
 #[cfg(test)]

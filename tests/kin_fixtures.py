@@ -1,0 +1,38 @@
+"""Synthetic motions for kinematics tests: smooth random joint angles on the HumanML3D
+target skeleton, so bone lengths are exact and no reference folder is needed."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ikmo.skeleton import HUMANML3D
+
+
+def random_motion(rng: np.random.Generator, frames: int = 40, walk: float = 1.0) -> np.ndarray:
+    """A plausible-ish motion ``[T, 22, 3]`` (metres): smooth joint rotations, a wandering root."""
+    skel = HUMANML3D
+    offsets = skel.target_offsets.astype(np.float64)
+    t = np.linspace(0, 1, frames)
+    # Smooth per-joint rotation vectors: a few random sinusoids.
+    freqs = rng.uniform(0.5, 2.0, size=(skel.n_joints, 3))
+    phases = rng.uniform(0, 2 * np.pi, size=(skel.n_joints, 3))
+    amps = rng.uniform(0.05, 0.5, size=(skel.n_joints, 3))
+    rotvec = amps[None] * np.sin(2 * np.pi * freqs[None] * t[:, None, None] + phases[None])
+    heading = rng.uniform(-np.pi, np.pi) + rng.uniform(-1.5, 1.5) * t
+    rotvec[:, 0] = 0.0
+    root_rot = Rotation.from_euler("y", heading[:, None])
+    local = [Rotation.from_rotvec(rotvec[:, j]) for j in range(skel.n_joints)]
+    world = [None] * skel.n_joints
+    world[0] = root_rot
+    joints = np.zeros((frames, skel.n_joints, 3))
+    root_path = np.cumsum(rng.normal(0, 0.02 * walk, size=(frames, 3)), axis=0)
+    root_path[:, 1] = 0.95 + 0.03 * np.sin(4 * np.pi * t)
+    root_path[:, [0, 2]] += rng.uniform(-2, 2, size=2)
+    joints[:, 0] = root_path
+    for child, parent in enumerate(skel.parents):
+        if parent < 0:
+            continue
+        world[child] = world[parent] * local[child]
+        joints[:, child] = joints[:, parent] + world[child].apply(offsets[child])
+    return joints.astype(np.float32)
