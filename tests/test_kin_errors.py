@@ -96,7 +96,7 @@ def test_gpu_tensors_are_refused_with_a_pointer() -> None:
         def detach(self):  # pragma: no cover - never reached
             return self
 
-    with pytest.raises(ShapeError, match="ikmo.kinematics"):
+    with pytest.raises(ShapeError, match=r"ikmo\.kinematics"):
         kin.recover_joints(FakeCuda())
 
 

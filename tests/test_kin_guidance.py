@@ -107,3 +107,16 @@ def test_dispatch_picks_rust_on_cpu() -> None:
     assert torch.allclose(auto.grad, torch_path.grad, atol=1e-5)
     with pytest.raises(ValueError, match="backend"):
         kinematics.guidance_grad(*args, backend="cuda-magic")
+
+
+def test_joint_loss_gradient_matches_twin() -> None:
+    rng = np.random.default_rng(8)
+    z, mean, std, _, _, pose, _ = _inputs(rng, 3, 50, 0.3)
+    mask = rng.random(pose.shape[:3]) < 0.1
+    loss, grad = kin.joint_loss_grad(z, mean, std, pose, mask)
+    t_args = [torch.from_numpy(a.astype(np.float64) if a.dtype != bool else a) for a in (z, mean, std, pose, mask)]
+    t_loss, t_grad = kinematics.joint_loss_grad(*t_args, backend="torch")
+    np.testing.assert_allclose(loss, t_loss.numpy(), rtol=1e-4)
+    for b in range(3):
+        rel = np.linalg.norm(grad[b] - t_grad[b].numpy()) / np.linalg.norm(t_grad[b].numpy())
+        assert rel < 1e-4

@@ -32,7 +32,7 @@ class IMPORT_ANIM_OT_ikmo_npz(bpy.types.Operator, ImportHelper):
 
     bl_idname = "import_anim.ikmo_npz"
     bl_label = "Import ikmo motion"
-    bl_options = {"REGISTER", "UNDO"}
+    bl_options = {"REGISTER", "UNDO"}  # noqa: RUF012 - Blender reads a plain set
 
     filename_ext = ".npz"
     filter_glob: StringProperty(default="*.npz", options={"HIDDEN"})
@@ -60,7 +60,7 @@ class IKMO_OT_render_paper(bpy.types.Operator):
 
     bl_idname = "ikmo.render_paper"
     bl_label = "Render like the paper"
-    bl_options = {"REGISTER"}
+    bl_options = {"REGISTER"}  # noqa: RUF012 - Blender reads a plain set
 
     filepath: StringProperty(name="Output", subtype="FILE_PATH", default="//ikmo_paper.png")
     ghosts: IntProperty(name="Ghost frames", default=16, min=1, max=200)

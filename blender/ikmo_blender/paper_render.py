@@ -175,7 +175,7 @@ def build_scene(
     lo[2] = 0.0
 
     # Ground: a checker plane well past the motion.
-    size = float(max(hi[0] - lo[0], hi[1] - lo[1])) + 6.0
+    size = float(max(hi[0] - lo[0], hi[1] - lo[1])) + 60.0  # reaches past the horizon of the default view
     ground_mesh = bpy.data.meshes.new("ikmo_ground")
     bm = bmesh.new()
     bmesh.ops.create_grid(bm, x_segments=1, y_segments=1, size=size / 2)

@@ -311,6 +311,27 @@ def guidance_loss_grad(
     return GuidanceResult(_rows(b, l_traj[:, None])[..., 0], _rows(b, l_pose[:, None])[..., 0], b.give(grad))
 
 
+def joint_loss_grad(
+    z: Any, mean: Any, std: Any, hint: Any, mask: Any, *, skeleton: str | Skeleton = "humanml3d"
+) -> tuple[Any, Any]:
+    """OmniControl's guidance loss for the single-mechanism baseline, ``Σ m ‖joint − hint‖`` (m)
+    over controlled joint-frames, and its gradient with respect to ``z [B, T, D]``."""
+    skel = get_skeleton(skeleton) if isinstance(skeleton, str) else skeleton
+    b = _Batch(z, "z", (skel.feature_dim,))
+    mean_a = _to_numpy(mean, "mean", float).reshape(-1)
+    std_a = _to_numpy(std, "std", float).reshape(-1)
+    for name, v in (("mean", mean_a), ("std", std_a)):
+        if v.shape != (skel.feature_dim,):
+            raise ShapeError(f"{name}: expected shape ({skel.feature_dim},), got {v.shape}")
+    h = b.take(hint, "hint", (skel.n_joints, 3))
+    m = b.take(mask, "mask", (skel.n_joints,), bool)
+    try:
+        loss, grad = _require().joint_loss_grad(b.primary, np.ascontiguousarray(mean_a), np.ascontiguousarray(std_a), h, m, skel.name)
+    except ValueError as e:
+        _raise_from(e)
+    return _rows(b, loss[:, None])[..., 0], b.give(grad)
+
+
 __all__ = [
     "GuidanceResult",
     "adaptive_alpha",
@@ -319,6 +340,7 @@ __all__ = [
     "control_errors",
     "features_from_joints",
     "guidance_loss_grad",
+    "joint_loss_grad",
     "pose_dist",
     "recover_joints",
     "skating_ratio",

@@ -125,6 +125,39 @@ def guidance_loss(
     return GuidanceLosses(l_traj, l_pose, alpha, alpha * l_traj + (1 - alpha) * l_pose)
 
 
+def joint_loss(z, mean, std, hint, mask, skeleton: str | Skeleton = "humanml3d") -> torch.Tensor:
+    """OmniControl's guidance loss per sequence: ``Σ_{t,j} m ‖joint − hint‖`` in metres."""
+    skel = resolve(skeleton)
+    joints = recover_from_ric(z * std + mean, skel)
+    hint = torch.where(mask[..., None].bool(), hint, torch.zeros_like(hint))
+    dist = _safe_norm((joints - hint) / skel.units_per_metre)
+    return (dist * mask.to(dist.dtype)).sum(dim=(-1, -2))
+
+
+def joint_loss_grad(z, mean, std, hint, mask, skeleton: str | Skeleton = "humanml3d", backend: str = "auto"):
+    """``(loss [B], ∂loss/∂z)`` of :func:`joint_loss`: Rust on CPU, autograd elsewhere."""
+    if backend == "auto":
+        from ikmo.kin import backend as kin_backend
+
+        backend = "rust" if z.device.type == "cpu" and kin_backend() == "rust" else "torch"
+    if backend == "rust":
+        from ikmo import kin
+
+        skel = resolve(skeleton)
+        loss, grad = kin.joint_loss_grad(
+            z.detach().float().numpy(), mean.float().numpy(), std.float().numpy(),
+            hint.detach().float().numpy(), mask.numpy().astype(bool), skeleton=skel,
+        )
+        return torch.from_numpy(np.asarray(loss)).to(z.dtype), torch.from_numpy(grad).to(z.dtype)
+    if backend != "torch":
+        raise ValueError(f"backend: expected 'auto', 'rust' or 'torch', got {backend!r}")
+    with torch.enable_grad():
+        zz = z.detach().requires_grad_(True)
+        loss = joint_loss(zz, mean, std, hint, mask, skeleton)
+        (grad,) = torch.autograd.grad(loss.sum(), zz)
+    return loss.detach(), grad
+
+
 class GuidanceGrad(NamedTuple):
     """Losses ``[B]`` and the gradient with respect to ``z``."""
 
@@ -202,6 +235,8 @@ __all__ = [
     "guidance_grad_rust",
     "guidance_grad_torch",
     "guidance_loss",
+    "joint_loss",
+    "joint_loss_grad",
     "qinv",
     "qrot",
     "recover_from_ric",

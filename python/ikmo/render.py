@@ -113,7 +113,7 @@ def render_motion_png(
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(-hi[2], -lo[2])
     ax.set_zlim(0.0, top)
-    ax.set_box_aspect((hi[0] - lo[0], hi[2] - lo[2], top), zoom=1.3)  # a metre is a metre on every axis
+    ax.set_box_aspect((hi[0] - lo[0], hi[2] - lo[2], top), zoom=1.45)  # a metre is a metre on every axis
 
     # Ground grid every 0.5 m (1 m when the scene is large).
     step = 0.5 if float((hi - lo)[[0, 2]].max()) < 8 else 1.0

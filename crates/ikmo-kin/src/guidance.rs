@@ -140,30 +140,24 @@ fn dot3(a: [f32; 3], b: [f32; 3]) -> f32 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
-/// Loss and gradient of one sequence; writes `∂L/∂x` (de-normalised features) into `dx`.
-#[allow(clippy::too_many_arguments)]
-fn sequence(
-    b: usize,
-    x: &[f32],
-    dim: usize,
-    frames: usize,
-    skel: &Skeleton,
-    c: &Controls,
-    mut dx: ArrayViewMut2<f32>,
-) -> (f32, f32, f32) {
-    let n_joints = skel.n_joints();
-    let unit = skel.units_per_metre;
-    let row = |t: usize| &x[t * dim..(t + 1) * dim];
+/// Joints of one de-normalised sequence and the per-frame heading rotations, kept for the
+/// backward pass.
+struct Forward {
+    /// `(cos θ, sin θ)` of the recovered heading θ = 2a per frame.
+    rot: Vec<(f32, f32)>,
+    /// Joints `[T * J]`.
+    joints: Vec<[f32; 3]>,
+}
 
-    // Forward: heading, root path and joints.
-    let mut cs = vec![(1.0f32, 0.0f32); frames]; // (cos a, sin a)
-    let mut rot = vec![(1.0f32, 0.0f32); frames]; // (cos θ, sin θ), θ = 2a
+/// `recover_from_ric` of `x` (`[T, dim]` row-major), as in [`crate::recover_joints`].
+fn forward(x: &[f32], dim: usize, frames: usize, n_joints: usize) -> Forward {
+    let row = |t: usize| &x[t * dim..(t + 1) * dim];
+    let mut rot = vec![(1.0f32, 0.0f32); frames];
     let mut joints = vec![[0.0f32; 3]; frames * n_joints];
     let mut angle = 0.0f64;
     let (mut root_x, mut root_z) = (0.0f64, 0.0f64);
     for t in 0..frames {
         let (s, co) = (angle as f32).sin_cos();
-        cs[t] = (co, s);
         rot[t] = (1.0 - 2.0 * s * s, 2.0 * co * s);
         let r = row(t);
         if t > 0 {
@@ -181,8 +175,79 @@ fn sequence(
         }
         angle += f64::from(r[0]);
     }
+    Forward { rot, joints }
+}
 
-    // Losses.
+/// Back-propagates `g = ∂L/∂joints` (`[T * J]`) through `recover_from_ric`, adding `∂L/∂x`
+/// into `dx` (`[T, dim]`).
+fn backward(
+    x: &[f32],
+    dim: usize,
+    frames: usize,
+    n_joints: usize,
+    fwd: &Forward,
+    g: &[[f32; 3]],
+    mut dx: ArrayViewMut2<f32>,
+) {
+    let row = |t: usize| &x[t * dim..(t + 1) * dim];
+    let mut suffix = [0.0f32; 2]; // Σ_{t' ≥ t} ∂L/∂root_xz(t')
+    let mut heading = vec![0.0f32; frames]; // ∂L/∂a_t
+    for t in (0..frames).rev() {
+        let (cos, sin) = fwd.rot[t];
+        let r = row(t);
+        let mut dxt = dx.row_mut(t);
+        let mut da = 0.0f32;
+        let (mut gx, mut gz) = (0.0f32, 0.0f32);
+        for j in 0..n_joints {
+            let gj = g[t * n_joints + j];
+            gx += gj[0];
+            gz += gj[2];
+            if j == 0 {
+                dxt[3] += gj[1];
+                continue;
+            }
+            let base = 4 + 3 * (j - 1);
+            let v = [r[base], r[base + 1], r[base + 2]];
+            let back = transpose_apply(cos, sin, gj);
+            dxt[base] += back[0];
+            dxt[base + 1] += back[1];
+            dxt[base + 2] += back[2];
+            da += dot3(gj, d_rotate_da(cos, sin, v));
+        }
+        suffix[0] += gx;
+        suffix[1] += gz;
+        if t > 0 {
+            let prev = row(t - 1);
+            let u = [prev[1], 0.0, prev[2]];
+            let h = [suffix[0], 0.0, suffix[1]];
+            let back = transpose_apply(cos, sin, h);
+            let mut dprev = dx.row_mut(t - 1);
+            dprev[1] += back[0];
+            dprev[2] += back[2];
+            da += dot3(h, d_rotate_da(cos, sin, u));
+        }
+        heading[t] = da;
+    }
+    // a_t = Σ_{s<t} x_s[0]  ⇒  ∂L/∂x_s[0] = Σ_{t>s} ∂L/∂a_t.
+    let mut acc = 0.0f32;
+    for s in (0..frames).rev() {
+        dx[[s, 0]] += acc;
+        acc += heading[s];
+    }
+}
+
+/// IKMo's loss of one sequence and `∂L/∂joints`; returns `(L_traj, L_pose, α)`.
+fn ikmo_loss(
+    b: usize,
+    fwd: &Forward,
+    skel: &Skeleton,
+    c: &Controls,
+    g: &mut [[f32; 3]],
+) -> (f32, f32, f32) {
+    let n_joints = skel.n_joints();
+    let unit = skel.units_per_metre;
+    let frames = fwd.rot.len();
+    let joints = &fwd.joints;
     let root = |t: usize| joints[t * n_joints];
     let (mut traj_sum, mut traj_n) = (0.0f64, 0usize);
     let (mut pose_sum, mut pose_n) = (0.0f64, 0usize);
@@ -242,8 +307,6 @@ fn sequence(
     };
     let alpha = adaptive_alpha(l_traj, l_pose);
 
-    // Backward: ∂L/∂p for every joint-frame.
-    let mut g = vec![[0.0f32; 3]; frames * n_joints];
     if traj_n > 0 {
         let w = (alpha / traj_n as f64) as f32 / unit;
         for t in 0..frames {
@@ -260,7 +323,6 @@ fn sequence(
             if !c.pose_mask[[b, t]] {
                 continue;
             }
-            let follows_root = !c.traj_mask[[b, t]];
             let (mut sx, mut sz) = (0.0f32, 0.0f32);
             for j in 0..n_joints {
                 let n = pose_dirs[t * n_joints + j];
@@ -271,62 +333,100 @@ fn sequence(
                 sx += n[0];
                 sz += n[2];
             }
-            if follows_root {
+            if !c.traj_mask[[b, t]] {
                 // Align moved the pose with the generated root's x/z.
                 g[t * n_joints][0] += w * sx;
                 g[t * n_joints][2] += w * sz;
             }
         }
     }
-
-    // Backward through recover_from_ric.
-    let mut suffix = [0.0f32; 2]; // Σ_{t' ≥ t} ∂L/∂root_xz(t')
-    let mut heading = vec![0.0f32; frames]; // ∂L/∂a_t
-    for t in (0..frames).rev() {
-        let (cos, sin) = rot[t];
-        let (co, s) = cs[t];
-        let _ = (co, s);
-        let r = row(t);
-        let mut dxt = dx.row_mut(t);
-        let mut da = 0.0f32;
-        let (mut gx, mut gz) = (0.0f32, 0.0f32);
-        for j in 0..n_joints {
-            let gj = g[t * n_joints + j];
-            gx += gj[0];
-            gz += gj[2];
-            if j == 0 {
-                dxt[3] += gj[1];
-                continue;
-            }
-            let base = 4 + 3 * (j - 1);
-            let v = [r[base], r[base + 1], r[base + 2]];
-            let back = transpose_apply(cos, sin, gj);
-            dxt[base] += back[0];
-            dxt[base + 1] += back[1];
-            dxt[base + 2] += back[2];
-            da += dot3(gj, d_rotate_da(cos, sin, v));
-        }
-        suffix[0] += gx;
-        suffix[1] += gz;
-        if t > 0 {
-            let prev = row(t - 1);
-            let u = [prev[1], 0.0, prev[2]];
-            let h = [suffix[0], 0.0, suffix[1]];
-            let back = transpose_apply(cos, sin, h);
-            let mut dprev = dx.row_mut(t - 1);
-            dprev[1] += back[0];
-            dprev[2] += back[2];
-            da += dot3(h, d_rotate_da(cos, sin, u));
-        }
-        heading[t] = da;
-    }
-    // a_t = Σ_{s<t} x_s[0]  ⇒  ∂L/∂x_s[0] = Σ_{t>s} ∂L/∂a_t.
-    let mut acc = 0.0f32;
-    for s in (0..frames).rev() {
-        dx[[s, 0]] += acc;
-        acc += heading[s];
-    }
     (l_traj as f32, l_pose as f32, alpha as f32)
+}
+
+/// De-normalises the position dims of sequence `b` of `z`, failing on NaN/inf.
+fn denormalise(
+    b: usize,
+    zb: ArrayView2<f32>,
+    mean: &ArrayView1<f32>,
+    std: &ArrayView1<f32>,
+    used: usize,
+) -> Result<Vec<f32>> {
+    let (frames, dim) = zb.dim();
+    let mut x = vec![0.0f32; frames * dim];
+    for t in 0..frames {
+        for d in 0..used {
+            let v = zb[[t, d]];
+            if !v.is_finite() {
+                return Err(KinError::NonFinite {
+                    arg: "z",
+                    index: vec![b, t, d],
+                    value: f64::from(v),
+                });
+            }
+            x[t * dim + d] = v * std[d] + mean[d];
+        }
+    }
+    Ok(x)
+}
+
+fn check_stats(
+    z: &ArrayView3<f32>,
+    mean: &ArrayView1<f32>,
+    std: &ArrayView1<f32>,
+    skel: &Skeleton,
+) -> Result<()> {
+    check_features("z", z, skel)?;
+    let dim = z.shape()[2];
+    check_same("mean", mean.shape(), "[D] of z", &[dim])?;
+    check_same("std", std.shape(), "[D] of z", &[dim])?;
+    let used = skel.layout().position_dims();
+    for (arg, v) in [("mean", mean), ("std", std)] {
+        if let Some(d) = (0..used).find(|&d| !v[d].is_finite()) {
+            return Err(KinError::NonFinite {
+                arg,
+                index: vec![d],
+                value: f64::from(v[d]),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Runs `loss` on every sequence in parallel and back-propagates its joint gradient to `z`.
+fn batched<F>(
+    z: ArrayView3<f32>,
+    mean: ArrayView1<f32>,
+    std: ArrayView1<f32>,
+    skel: &Skeleton,
+    loss: F,
+) -> Result<(Vec<(f32, f32, f32)>, Array3<f32>)>
+where
+    F: Fn(usize, &Forward, &mut [[f32; 3]]) -> (f32, f32, f32) + Sync,
+{
+    let (batch, frames, dim) = z.dim();
+    let used = skel.layout().position_dims();
+    let n_joints = skel.n_joints();
+    let mut grad = Array3::<f32>::zeros((batch, frames, dim));
+    let results: Vec<(f32, f32, f32)> = grad
+        .axis_iter_mut(Axis(0))
+        .into_par_iter()
+        .zip(z.axis_iter(Axis(0)).into_par_iter())
+        .enumerate()
+        .map(|(b, (mut gz, zb))| -> Result<(f32, f32, f32)> {
+            let x = denormalise(b, zb, &mean, &std, used)?;
+            let fwd = forward(&x, dim, frames, n_joints);
+            let mut g = vec![[0.0f32; 3]; frames * n_joints];
+            let losses = loss(b, &fwd, &mut g);
+            backward(&x, dim, frames, n_joints, &fwd, &g, gz.view_mut());
+            for mut row in gz.outer_iter_mut() {
+                for d in 0..used {
+                    row[d] *= std[d];
+                }
+            }
+            Ok(losses)
+        })
+        .collect::<Result<_>>()?;
+    Ok((results, grad))
 }
 
 /// `L_traj`, `L_pose`, `α` and `∂L/∂z` for a batch of normalised features `z` `[B, T, D]`.
@@ -341,53 +441,12 @@ pub fn guidance_loss_grad(
     controls: &Controls,
     skel: &Skeleton,
 ) -> Result<GuidanceOutput> {
-    check_features("z", &z, skel)?;
-    let (batch, frames, dim) = z.dim();
-    check_same("mean", mean.shape(), "[D] of z", &[dim])?;
-    check_same("std", std.shape(), "[D] of z", &[dim])?;
+    check_stats(&z, &mean, &std, skel)?;
+    let (batch, frames, _) = z.dim();
     check_controls(controls, batch, frames, skel.n_joints())?;
-    let used = skel.layout().position_dims();
-    for (arg, v) in [("mean", &mean), ("std", &std)] {
-        if let Some(d) = (0..used).find(|&d| !v[d].is_finite()) {
-            return Err(KinError::NonFinite {
-                arg,
-                index: vec![d],
-                value: f64::from(v[d]),
-            });
-        }
-    }
-
-    let mut grad = Array3::<f32>::zeros((batch, frames, dim));
-    let results: Vec<(f32, f32, f32)> = grad
-        .axis_iter_mut(Axis(0))
-        .into_par_iter()
-        .zip(z.axis_iter(Axis(0)).into_par_iter())
-        .enumerate()
-        .map(|(b, (mut gz, zb))| -> Result<(f32, f32, f32)> {
-            // De-normalise only the dims that move joints.
-            let mut x = vec![0.0f32; frames * dim];
-            for t in 0..frames {
-                for d in 0..used {
-                    let v = zb[[t, d]];
-                    if !v.is_finite() {
-                        return Err(KinError::NonFinite {
-                            arg: "z",
-                            index: vec![b, t, d],
-                            value: f64::from(v),
-                        });
-                    }
-                    x[t * dim + d] = v * std[d] + mean[d];
-                }
-            }
-            let losses = sequence(b, &x, dim, frames, skel, controls, gz.view_mut());
-            for mut row in gz.outer_iter_mut() {
-                for d in 0..used {
-                    row[d] *= std[d];
-                }
-            }
-            Ok(losses)
-        })
-        .collect::<Result<_>>()?;
+    let (results, grad) = batched(z, mean, std, skel, |b, fwd, g| {
+        ikmo_loss(b, fwd, skel, controls, g)
+    })?;
     let pick =
         |f: fn(&(f32, f32, f32)) -> f32| Array1::from(results.iter().map(f).collect::<Vec<_>>());
     Ok(GuidanceOutput {
@@ -396,6 +455,76 @@ pub fn guidance_loss_grad(
         alpha: pick(|r| r.2),
         grad,
     })
+}
+
+/// OmniControl's guidance loss for the single-mechanism baseline: the sum over controlled
+/// joint-frames of the distance (m) between the recovered joint and its global target,
+/// `Σ_{t,j} m_tj ‖p_tj − h_tj‖`, with its gradient with respect to `z`.
+///
+/// # Errors
+/// As [`guidance_loss_grad`]; `hint` is `[B, T, J, 3]`, `mask` `[B, T, J]`.
+pub fn joint_loss_grad(
+    z: ArrayView3<f32>,
+    mean: ArrayView1<f32>,
+    std: ArrayView1<f32>,
+    hint: ArrayView4<f32>,
+    mask: ArrayView3<bool>,
+    skel: &Skeleton,
+) -> Result<(Array1<f32>, Array3<f32>)> {
+    check_stats(&z, &mean, &std, skel)?;
+    let (batch, frames, _) = z.dim();
+    let n_joints = skel.n_joints();
+    check_same(
+        "hint",
+        hint.shape(),
+        "[B, T, J, 3] of z",
+        &[batch, frames, n_joints, 3],
+    )?;
+    check_same(
+        "mask",
+        mask.shape(),
+        "[B, T, J] of z",
+        &[batch, frames, n_joints],
+    )?;
+    for ((b, t, j), &on) in mask.indexed_iter() {
+        for k in 0..3 {
+            let v = hint[[b, t, j, k]];
+            if on && !v.is_finite() {
+                return Err(KinError::NonFinite {
+                    arg: "hint",
+                    index: vec![b, t, j, k],
+                    value: f64::from(v),
+                });
+            }
+        }
+    }
+    let unit = skel.units_per_metre;
+    let (results, grad) = batched(z, mean, std, skel, |b, fwd, g| {
+        let mut total = 0.0f64;
+        for t in 0..frames {
+            for j in 0..n_joints {
+                if !mask[[b, t, j]] {
+                    continue;
+                }
+                let p = fwd.joints[t * n_joints + j];
+                let d = [
+                    (p[0] - hint[[b, t, j, 0]]) / unit,
+                    (p[1] - hint[[b, t, j, 1]]) / unit,
+                    (p[2] - hint[[b, t, j, 2]]) / unit,
+                ];
+                let n = dot3(d, d).sqrt();
+                total += f64::from(n);
+                if n > 0.0 {
+                    g[t * n_joints + j] = [d[0] / n / unit, d[1] / n / unit, d[2] / n / unit];
+                }
+            }
+        }
+        (total as f32, 0.0, 0.0)
+    })?;
+    Ok((
+        Array1::from(results.iter().map(|r| r.0).collect::<Vec<_>>()),
+        grad,
+    ))
 }
 
 #[cfg(test)]

@@ -78,7 +78,11 @@ pub fn skating_ratio(
                 .map(|frame| {
                     skel.skating_feet.map(|f| {
                         let p = &frame[3 * f..3 * f + 3];
-                        [f64::from(p[0]) / unit, f64::from(p[1]) / unit, f64::from(p[2]) / unit]
+                        [
+                            f64::from(p[0]) / unit,
+                            f64::from(p[1]) / unit,
+                            f64::from(p[2]) / unit,
+                        ]
                     })
                 })
                 .collect();
@@ -98,7 +102,8 @@ pub fn skating_ratio(
                 let skates = (0..2).any(|k| {
                     let grounded = feet[t][k][1] < SKATE_HEIGHT && feet[t + 1][k][1] < SKATE_HEIGHT;
                     grounded && speed[t][k] > SKATE_SPEED && {
-                        let mean = speed[lo..=hi].iter().map(|s| s[k]).sum::<f64>() / SKATE_WINDOW as f64;
+                        let mean =
+                            speed[lo..=hi].iter().map(|s| s[k]).sum::<f64>() / SKATE_WINDOW as f64;
                         mean > SKATE_SPEED
                     }
                 });
@@ -142,7 +147,10 @@ pub fn control_errors(
             let target = hint.index_axis(Axis(0), b);
             let on = mask.index_axis(Axis(0), b);
             let (seq, target) = (seq.as_standard_layout(), target.as_standard_layout());
-            let (seq, target) = (seq.as_slice().expect("contiguous"), target.as_slice().expect("contiguous"));
+            let (seq, target) = (
+                seq.as_slice().expect("contiguous"),
+                target.as_slice().expect("contiguous"),
+            );
             let (mut count, mut over02, mut over05, mut sum) = (0usize, 0usize, 0usize, 0.0f64);
             let mut visit = |t: usize, j: usize| {
                 let mut d2 = 0.0;

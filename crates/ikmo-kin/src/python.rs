@@ -228,6 +228,31 @@ fn guidance_loss_grad<'py>(
     ))
 }
 
+/// `(loss [B], grad [B, T, D])` of OmniControl's joint-position guidance loss.
+#[pyfunction]
+fn joint_loss_grad<'py>(
+    py: Python<'py>,
+    z: PyReadonlyArray3<'py, f32>,
+    mean: PyReadonlyArray1<'py, f32>,
+    std: PyReadonlyArray1<'py, f32>,
+    hint: PyReadonlyArray4<'py, f32>,
+    mask: PyReadonlyArray3<'py, bool>,
+    skeleton_name: &str,
+) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyArray3<f32>>)> {
+    let skel = skeleton(skeleton_name)?;
+    let (zv, mv, sv, hv, kv) = (
+        z.as_array(),
+        mean.as_array(),
+        std.as_array(),
+        hint.as_array(),
+        mask.as_array(),
+    );
+    let (loss, grad) = py
+        .detach(|| crate::guidance::joint_loss_grad(zv, mv, sv, hv, kv, skel))
+        .map_err(to_py)?;
+    Ok((loss.into_pyarray(py), grad.into_pyarray(py)))
+}
+
 /// Number of rayon worker threads the kernels use.
 #[pyfunction]
 fn num_threads() -> usize {
@@ -246,6 +271,7 @@ fn _kin(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(control_errors, m)?)?;
     m.add_function(wrap_pyfunction!(pose_dist, m)?)?;
     m.add_function(wrap_pyfunction!(guidance_loss_grad, m)?)?;
+    m.add_function(wrap_pyfunction!(joint_loss_grad, m)?)?;
     m.add_function(wrap_pyfunction!(num_threads, m)?)?;
     Ok(())
 }

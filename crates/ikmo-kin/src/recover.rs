@@ -58,12 +58,21 @@ pub(crate) fn check_features(
 
 /// Recovers one sequence: `feats` is `[T, dim]` row-major, `out` is `[T, J, 3]` row-major.
 /// Returns the `[frame, dim]` of the first non-finite value that moves a joint, if any.
-fn recover_into(feats: &[f32], dim: usize, skel: &Skeleton, out: &mut [f32]) -> std::result::Result<(), (usize, usize, f32)> {
+fn recover_into(
+    feats: &[f32],
+    dim: usize,
+    skel: &Skeleton,
+    out: &mut [f32],
+) -> std::result::Result<(), (usize, usize, f32)> {
     let n_joints = skel.n_joints();
     let used = skel.layout().position_dims();
     let mut angle = 0.0f64; // running sums in double, as torch.cumsum accumulates
     let (mut root_x, mut root_z) = (0.0f64, 0.0f64);
-    for (t, (row, dst)) in feats.chunks_exact(dim).zip(out.chunks_exact_mut(3 * n_joints)).enumerate() {
+    for (t, (row, dst)) in feats
+        .chunks_exact(dim)
+        .zip(out.chunks_exact_mut(3 * n_joints))
+        .enumerate()
+    {
         if let Some(d) = row[..used].iter().position(|v| !v.is_finite()) {
             return Err((t, d, row[d]));
         }
@@ -78,7 +87,10 @@ fn recover_into(feats: &[f32], dim: usize, skel: &Skeleton, out: &mut [f32]) -> 
         dst[0] = rx;
         dst[1] = row[3];
         dst[2] = rz;
-        for (local, joint) in row[4..used].chunks_exact(3).zip(dst[3..].chunks_exact_mut(3)) {
+        for (local, joint) in row[4..used]
+            .chunks_exact(3)
+            .zip(dst[3..].chunks_exact_mut(3))
+        {
             let p = rotate_inverse_y(c, s, [local[0], local[1], local[2]]);
             joint[0] = p[0] + rx;
             joint[1] = p[1];
@@ -99,17 +111,22 @@ pub fn recover_joints(features: ArrayView3<f32>, skel: &Skeleton) -> Result<Arra
     let (batch, frames, dim) = features.dim();
     let per_seq = frames * skel.n_joints() * 3;
     let mut out = vec![0.0f32; batch * per_seq];
-    out.par_chunks_mut(per_seq).enumerate().try_for_each(|(b, dst)| {
-        let seq = features.index_axis(Axis(0), b);
-        let seq = seq.as_standard_layout();
-        let src = seq.as_slice().expect("standard layout is contiguous");
-        recover_into(src, dim, skel, dst).map_err(|(t, d, v)| KinError::NonFinite {
-            arg: "features",
-            index: vec![b, t, d],
-            value: f64::from(v),
-        })
-    })?;
-    Ok(Array4::from_shape_vec((batch, frames, skel.n_joints(), 3), out).expect("length matches the shape"))
+    out.par_chunks_mut(per_seq)
+        .enumerate()
+        .try_for_each(|(b, dst)| {
+            let seq = features.index_axis(Axis(0), b);
+            let seq = seq.as_standard_layout();
+            let src = seq.as_slice().expect("standard layout is contiguous");
+            recover_into(src, dim, skel, dst).map_err(|(t, d, v)| KinError::NonFinite {
+                arg: "features",
+                index: vec![b, t, d],
+                value: f64::from(v),
+            })
+        })?;
+    Ok(
+        Array4::from_shape_vec((batch, frames, skel.n_joints(), 3), out)
+            .expect("length matches the shape"),
+    )
 }
 
 #[cfg(test)]

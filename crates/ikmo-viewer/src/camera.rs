@@ -95,8 +95,12 @@ impl OrbitCamera {
         if points.is_empty() {
             return Self::default();
         }
-        let lo = points.iter().fold(Vec3::splat(f32::INFINITY), |a, p| a.min(*p));
-        let hi = points.iter().fold(Vec3::splat(f32::NEG_INFINITY), |a, p| a.max(*p));
+        let lo = points
+            .iter()
+            .fold(Vec3::splat(f32::INFINITY), |a, p| a.min(*p));
+        let hi = points
+            .iter()
+            .fold(Vec3::splat(f32::NEG_INFINITY), |a, p| a.max(*p));
         cam.target = (lo + hi) * 0.5;
         let ty = (FOV_Y * 0.5).tan() * fill;
         let tx = ty * aspect;
@@ -201,7 +205,9 @@ mod tests {
     #[test]
     fn travel_runs_left_to_right() {
         // Walking along -X: the camera's right must point along -X.
-        let path: Vec<Vec3> = (0..20).map(|i| Vec3::new(-0.2 * i as f32, 0.9, 0.05 * (i % 2) as f32)).collect();
+        let path: Vec<Vec3> = (0..20)
+            .map(|i| Vec3::new(-0.2 * i as f32, 0.9, 0.05 * (i % 2) as f32))
+            .collect();
         let (az, _) = side_on_azimuth(&path, None);
         let cam = OrbitCamera {
             azimuth: az,

@@ -13,7 +13,10 @@ pub fn parse(spec: &str, n_frames: usize, option: &'static str) -> Result<Vec<us
     let mut out = Vec::new();
     for item in spec.split(',').map(str::trim) {
         if item.is_empty() {
-            return Err(ViewerError::usage(option, format!("empty item in {spec:?}")));
+            return Err(ViewerError::usage(
+                option,
+                format!("empty item in {spec:?}"),
+            ));
         }
         let parts: Vec<&str> = item.split(':').map(str::trim).collect();
         let num = |s: &str| -> Result<Option<i64>> {
@@ -32,15 +35,25 @@ pub fn parse(spec: &str, n_frames: usize, option: &'static str) -> Result<Vec<us
                 if !(0..n).contains(&k) {
                     return Err(ViewerError::usage(
                         option,
-                        format!("frame {i} is out of range; the motion has {n_frames} frames (0..{})", n - 1),
+                        format!(
+                            "frame {i} is out of range; the motion has {n_frames} frames (0..{})",
+                            n - 1
+                        ),
                     ));
                 }
                 out.push(k as usize);
             }
             [a, b] | [a, b, _] => {
-                let step = if parts.len() == 3 { num(parts[2])?.unwrap_or(1) } else { 1 };
+                let step = if parts.len() == 3 {
+                    num(parts[2])?.unwrap_or(1)
+                } else {
+                    1
+                };
                 if step == 0 {
-                    return Err(ViewerError::usage(option, format!("step must not be zero in {item:?}")));
+                    return Err(ViewerError::usage(
+                        option,
+                        format!("step must not be zero in {item:?}"),
+                    ));
                 }
                 // Python's slice.indices().
                 let clamp = |v: Option<i64>, default: i64, lo: i64, hi: i64| -> i64 {
@@ -53,7 +66,10 @@ pub fn parse(spec: &str, n_frames: usize, option: &'static str) -> Result<Vec<us
                 let (start, stop) = if step > 0 {
                     (clamp(num(a)?, 0, 0, n), clamp(num(b)?, n, 0, n))
                 } else {
-                    (clamp(num(a)?, n - 1, -1, n - 1), clamp(num(b)?, -1, -1, n - 1))
+                    (
+                        clamp(num(a)?, n - 1, -1, n - 1),
+                        clamp(num(b)?, -1, -1, n - 1),
+                    )
                 };
                 let mut i = start;
                 while (step > 0 && i < stop) || (step < 0 && i > stop) {

@@ -32,7 +32,11 @@ impl Gpu {
     ///
     /// # Errors
     /// [`ViewerError::Gpu`] when no adapter matches, with what to install.
-    pub fn new(instance: wgpu::Instance, choice: AdapterChoice, surface: Option<&wgpu::Surface<'_>>) -> Result<Self> {
+    pub fn new(
+        instance: wgpu::Instance,
+        choice: AdapterChoice,
+        surface: Option<&wgpu::Surface<'_>>,
+    ) -> Result<Self> {
         let ask = |fallback: bool| {
             pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
                 power_preference: wgpu::PowerPreference::HighPerformance,
@@ -60,7 +64,12 @@ impl Gpu {
             memory_hints: wgpu::MemoryHints::Performance,
             trace: wgpu::Trace::Off,
         }))
-        .map_err(|e| ViewerError::Gpu(format!("cannot open a device on {}: {e}", adapter.get_info().name)))?;
+        .map_err(|e| {
+            ViewerError::Gpu(format!(
+                "cannot open a device on {}: {e}",
+                adapter.get_info().name
+            ))
+        })?;
         let errors = Arc::new(Mutex::new(Vec::new()));
         let sink = Arc::clone(&errors);
         device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
@@ -82,7 +91,8 @@ impl Gpu {
     /// # Errors
     /// See [`Gpu::new`].
     pub fn headless(choice: AdapterChoice) -> Result<Self> {
-        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+        let instance =
+            wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
         Self::new(instance, choice, None)
     }
 
@@ -98,7 +108,10 @@ impl Gpu {
     /// # Errors
     /// [`ViewerError::Gpu`] with the device's message.
     pub fn check(&self) -> Result<()> {
-        let mut v = self.errors.lock().map_err(|_| ViewerError::Gpu("error log poisoned".into()))?;
+        let mut v = self
+            .errors
+            .lock()
+            .map_err(|_| ViewerError::Gpu("error log poisoned".into()))?;
         match v.drain(..).next() {
             Some(e) => Err(ViewerError::Gpu(e)),
             None => Ok(()),

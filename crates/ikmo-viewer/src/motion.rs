@@ -97,7 +97,9 @@ impl Motion {
                     return Err(ViewerError::field(
                         source,
                         "skeleton",
-                        format!("joint {j} has parent {p}; parents must come before their children"),
+                        format!(
+                            "joint {j} has parent {p}; parents must come before their children"
+                        ),
                     ));
                 }
             }
@@ -106,7 +108,11 @@ impl Motion {
             return Err(ViewerError::field(
                 source,
                 "joints",
-                format!("{} positions is not a whole number of {}-joint frames", joints.len(), n_joints),
+                format!(
+                    "{} positions is not a whole number of {}-joint frames",
+                    joints.len(),
+                    n_joints
+                ),
             ));
         }
         let n_frames = joints.len() / n_joints;
@@ -114,11 +120,19 @@ impl Motion {
             return Err(ViewerError::field(
                 source,
                 "joints",
-                format!("non-finite value at frame {}, joint {}", i / n_joints, i % n_joints),
+                format!(
+                    "non-finite value at frame {}, joint {}",
+                    i / n_joints,
+                    i % n_joints
+                ),
             ));
         }
         if !(fps.is_finite() && fps > 0.0) {
-            return Err(ViewerError::field(source, "fps", format!("must be a positive number, got {fps}")));
+            return Err(ViewerError::field(
+                source,
+                "fps",
+                format!("must be a positive number, got {fps}"),
+            ));
         }
         if let Some(t) = &traj {
             check_mask(source, "traj_mask", &t.mask, n_frames)?;
@@ -130,7 +144,11 @@ impl Motion {
                 ));
             }
             if let Some(f) = (0..n_frames).find(|&f| t.mask[f] && !t.points[f].is_finite()) {
-                return Err(ViewerError::field(source, "traj", format!("non-finite target at frame {f}")));
+                return Err(ViewerError::field(
+                    source,
+                    "traj",
+                    format!("non-finite target at frame {f}"),
+                ));
             }
         }
         if let Some(k) = &poses {
@@ -139,7 +157,10 @@ impl Motion {
                 return Err(ViewerError::field(
                     source,
                     "poses",
-                    format!("expected [{n_frames}, {n_joints}, 3], got {} positions", k.joints.len()),
+                    format!(
+                        "expected [{n_frames}, {n_joints}, 3], got {} positions",
+                        k.joints.len()
+                    ),
                 ));
             }
             for f in (0..n_frames).filter(|&f| k.mask[f]) {
@@ -152,9 +173,10 @@ impl Motion {
                 }
             }
         }
-        let label = source
-            .file_stem()
-            .map_or_else(|| "motion".to_string(), |s| s.to_string_lossy().into_owned());
+        let label = source.file_stem().map_or_else(
+            || "motion".to_string(),
+            |s| s.to_string_lossy().into_owned(),
+        );
         Ok(Self {
             source: source.to_path_buf(),
             label,
@@ -210,7 +232,10 @@ impl Motion {
     /// The lowest joint height over the whole motion.
     #[must_use]
     pub fn min_height(&self) -> f32 {
-        self.joints.iter().map(|p| p.y).fold(f32::INFINITY, f32::min)
+        self.joints
+            .iter()
+            .map(|p| p.y)
+            .fold(f32::INFINITY, f32::min)
     }
 
     /// The figure's height at frame 0 (highest minus lowest joint), used for unit sanity checks.
@@ -236,7 +261,10 @@ fn check_mask(source: &Path, name: &str, mask: &[bool], n_frames: usize) -> Resu
         Err(ViewerError::field(
             source,
             name,
-            format!("expected {n_frames} entries (one per frame), got {}", mask.len()),
+            format!(
+                "expected {n_frames} entries (one per frame), got {}",
+                mask.len()
+            ),
         ))
     }
 }

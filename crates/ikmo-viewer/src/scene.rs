@@ -168,8 +168,17 @@ impl Default for Overlays {
 /// The bodies of a still figure: `frames` (keyframes among them purple and solid), the others
 /// grey, translucent in time order when `onion` is set (the earliest the most transparent).
 #[must_use]
-pub fn figure_bodies(frames: &[usize], keyframes: &[usize], onion: bool, palette: &Palette) -> Vec<BodyDraw> {
-    let others: Vec<usize> = frames.iter().copied().filter(|f| !keyframes.contains(f)).collect();
+pub fn figure_bodies(
+    frames: &[usize],
+    keyframes: &[usize],
+    onion: bool,
+    palette: &Palette,
+) -> Vec<BodyDraw> {
+    let others: Vec<usize> = frames
+        .iter()
+        .copied()
+        .filter(|f| !keyframes.contains(f))
+        .collect();
     let n = others.len();
     let mut out: Vec<BodyDraw> = others
         .iter()
@@ -181,12 +190,17 @@ pub fn figure_bodies(frames: &[usize], keyframes: &[usize], onion: bool, palette
             key_target: false,
         })
         .collect();
-    out.extend(frames.iter().filter(|f| keyframes.contains(f)).map(|&frame| BodyDraw {
-        frame,
-        color: palette.keyframe,
-        alpha: 1.0,
-        key_target: false,
-    }));
+    out.extend(
+        frames
+            .iter()
+            .filter(|f| keyframes.contains(f))
+            .map(|&frame| BodyDraw {
+                frame,
+                color: palette.keyframe,
+                alpha: 1.0,
+                key_target: false,
+            }),
+    );
     out
 }
 
@@ -227,17 +241,26 @@ pub fn animation_bodies(
         }));
     }
     if show_keyframes {
-        out.extend(keyframes.iter().filter(|&&k| k != current).map(|&frame| BodyDraw {
-            frame,
-            color: palette.keyframe,
-            alpha: 0.3,
-            key_target: false,
-        }));
+        out.extend(
+            keyframes
+                .iter()
+                .filter(|&&k| k != current)
+                .map(|&frame| BodyDraw {
+                    frame,
+                    color: palette.keyframe,
+                    alpha: 0.3,
+                    key_target: false,
+                }),
+        );
     }
     let is_key = keyframes.contains(&current);
     out.push(BodyDraw {
         frame: current,
-        color: if is_key { palette.keyframe } else { palette.body },
+        color: if is_key {
+            palette.keyframe
+        } else {
+            palette.body
+        },
         alpha: 1.0,
         key_target: false,
     });
@@ -303,7 +326,8 @@ fn bone_radius(kind: SkeletonKind, name: &str) -> f32 {
                 0.048
             } else if has("arm") || has("shoulder") || has("clavicle") || has("collar") {
                 0.040
-            } else if has("spine") || has("chest") || has("back") || has("torso") || has("abdomen") {
+            } else if has("spine") || has("chest") || has("back") || has("torso") || has("abdomen")
+            {
                 0.062
             } else if has("neck") {
                 0.044
@@ -333,9 +357,19 @@ impl BodyStyle {
             .joint_names
             .iter()
             .zip(&motion.parents)
-            .map(|(n, p)| if p.is_some() { bone_radius(motion.kind, n) } else { 0.0 })
+            .map(|(n, p)| {
+                if p.is_some() {
+                    bone_radius(motion.kind, n)
+                } else {
+                    0.0
+                }
+            })
             .collect();
-        let lower: Vec<String> = motion.joint_names.iter().map(|n| n.to_ascii_lowercase()).collect();
+        let lower: Vec<String> = motion
+            .joint_names
+            .iter()
+            .map(|n| n.to_ascii_lowercase())
+            .collect();
         let head = lower.iter().position(|n| n == "head").map(|j| (j, 0.098));
         let has_children = |j: usize| motion.parents.iter().any(|p| *p == Some(j));
         let hands = lower
@@ -353,7 +387,14 @@ impl BodyStyle {
 }
 
 /// Appends the capsules of one pose.
-fn push_body(out: &mut Vec<Capsule>, joints: &[Vec3], motion: &Motion, style: &BodyStyle, color: [f32; 4], shadow: f32) {
+fn push_body(
+    out: &mut Vec<Capsule>,
+    joints: &[Vec3],
+    motion: &Motion,
+    style: &BodyStyle,
+    color: [f32; 4],
+    shadow: f32,
+) {
     for (j, p) in motion.parents.iter().enumerate() {
         if let Some(p) = *p {
             out.push(Capsule {
@@ -367,7 +408,8 @@ fn push_body(out: &mut Vec<Capsule>, joints: &[Vec3], motion: &Motion, style: &B
     }
     if let Some((h, r)) = style.head {
         // The head joint sits low in the skull: centre the sphere a little above it.
-        let up = motion.parents[h].map_or(Vec3::Y, |p| (joints[h] - joints[p]).normalize_or(Vec3::Y));
+        let up =
+            motion.parents[h].map_or(Vec3::Y, |p| (joints[h] - joints[p]).normalize_or(Vec3::Y));
         let c = joints[h] + up * (r * 0.45);
         out.push(Capsule {
             a: c.to_array(),
@@ -406,7 +448,10 @@ fn push_path(out: &mut Vec<Stroke>, points: &[Vec3], half_width: f32, lift: f32,
 /// Where the floor is: at 0 (HumanML3D puts the feet there) unless the motion is far from it.
 #[must_use]
 pub fn ground_height(motions: &[&Motion]) -> f32 {
-    let lowest = motions.iter().map(|m| m.min_height()).fold(f32::INFINITY, f32::min);
+    let lowest = motions
+        .iter()
+        .map(|m| m.min_height())
+        .fold(f32::INFINITY, f32::min);
     if lowest.is_finite() && lowest.abs() > 0.25 {
         lowest
     } else {
@@ -416,7 +461,13 @@ pub fn ground_height(motions: &[&Motion]) -> f32 {
 
 /// Builds the scene of `motion` with `bodies` and `overlays`; `ground_y` from [`ground_height`].
 #[must_use]
-pub fn build(motion: &Motion, bodies: &[BodyDraw], overlays: Overlays, palette: &Palette, ground_y: f32) -> Scene {
+pub fn build(
+    motion: &Motion,
+    bodies: &[BodyDraw],
+    overlays: Overlays,
+    palette: &Palette,
+    ground_y: f32,
+) -> Scene {
     let style = BodyStyle::of(motion);
     let mut opaque = Vec::new();
     let mut ghost_capsules = Vec::new();
@@ -438,7 +489,14 @@ pub fn build(motion: &Motion, bodies: &[BodyDraw], overlays: Overlays, palette: 
             push_body(&mut opaque, joints, motion, &style, color, shadow_on);
         } else {
             let start = ghost_capsules.len() as u32;
-            push_body(&mut ghost_capsules, joints, motion, &style, color, shadow_on * body.alpha);
+            push_body(
+                &mut ghost_capsules,
+                joints,
+                motion,
+                &style,
+                color,
+                shadow_on * body.alpha,
+            );
             let centre = joints.iter().copied().sum::<Vec3>() / joints.len() as f32;
             ghosts.push(Ghost {
                 range: start..ghost_capsules.len() as u32,
@@ -450,7 +508,13 @@ pub fn build(motion: &Motion, bodies: &[BodyDraw], overlays: Overlays, palette: 
     let mut strokes = Vec::new();
     let root: Vec<Vec3> = (0..motion.n_frames).map(|t| motion.root(t)).collect();
     if overlays.root_path && motion.n_frames > 1 {
-        push_path(&mut strokes, &root, 0.011, 0.002, rgba(palette.root_path, 0.9));
+        push_path(
+            &mut strokes,
+            &root,
+            0.011,
+            0.002,
+            rgba(palette.root_path, 0.9),
+        );
         extent.extend(root.iter().map(|p| Vec3::new(p.x, ground_y, p.z)));
     }
     if overlays.trajectory {
@@ -525,16 +589,47 @@ pub fn build(motion: &Motion, bodies: &[BodyDraw], overlays: Overlays, palette: 
 /// The direction the body faces at frame `t` (from the hips and shoulders), if it can tell.
 #[must_use]
 pub fn facing(motion: &Motion, t: usize) -> Option<Vec3> {
-    let lower: Vec<String> = motion.joint_names.iter().map(|n| n.to_ascii_lowercase()).collect();
+    let lower: Vec<String> = motion
+        .joint_names
+        .iter()
+        .map(|n| n.to_ascii_lowercase())
+        .collect();
     let find = |side: &str, parts: &[&str]| {
-        lower
-            .iter()
-            .position(|n| n.contains(side) && parts.iter().any(|p| n.contains(p)) && !n.ends_with("_end"))
+        lower.iter().position(|n| {
+            n.contains(side) && parts.iter().any(|p| n.contains(p)) && !n.ends_with("_end")
+        })
     };
-    let (l, r) = (find("left", &["hip", "upleg", "thigh"])?, find("right", &["hip", "upleg", "thigh"])?);
+    let (l, r) = (
+        find("left", &["hip", "upleg", "thigh"])?,
+        find("right", &["hip", "upleg", "thigh"])?,
+    );
     let j = motion.frame(t);
     let across = j[r] - j[l];
     let f = Vec3::Y.cross(across);
     let f = Vec3::new(f.x, 0.0, f.z);
     (f.length() > 1e-4).then(|| f.normalize())
+}
+
+impl Scene {
+    /// Adds `other`'s drawing to this scene (two motions in one viewport).
+    pub fn merge(&mut self, other: &Scene) {
+        let offset = self.ghost_capsules.len() as u32;
+        self.opaque.extend_from_slice(&other.opaque);
+        self.ghost_capsules.extend_from_slice(&other.ghost_capsules);
+        self.ghosts.extend(other.ghosts.iter().map(|g| Ghost {
+            range: g.range.start + offset..g.range.end + offset,
+            centre: g.centre,
+        }));
+        self.strokes.extend_from_slice(&other.strokes);
+        self.extent.extend_from_slice(&other.extent);
+        let (a, b) = (self.ground, other.ground);
+        let centre = (a.centre + b.centre) * 0.5;
+        let radius =
+            (a.radius + a.centre.distance(centre)).max(b.radius + b.centre.distance(centre));
+        self.ground = Ground {
+            y: a.y,
+            centre,
+            radius,
+        };
+    }
 }

@@ -58,7 +58,12 @@ impl<'a> Tokens<'a> {
             .enumerate()
             .flat_map(|(i, line)| line.split_whitespace().map(move |t| (i + 1, t)))
             .collect();
-        Self { items, pos: 0, path, depth: 0 }
+        Self {
+            items,
+            pos: 0,
+            path,
+            depth: 0,
+        }
     }
 
     fn line(&self) -> usize {
@@ -72,11 +77,12 @@ impl<'a> Tokens<'a> {
     }
 
     fn next(&mut self, what: &str) -> Result<&'a str> {
-        let t = self
-            .items
-            .get(self.pos)
-            .map(|t| t.1)
-            .ok_or_else(|| ViewerError::format(self.path, format!("unexpected end of file; expected {what}")))?;
+        let t = self.items.get(self.pos).map(|t| t.1).ok_or_else(|| {
+            ViewerError::format(
+                self.path,
+                format!("unexpected end of file; expected {what}"),
+            )
+        })?;
         self.pos += 1;
         Ok(t)
     }
@@ -130,7 +136,15 @@ pub fn parse(text: &str, path: &Path) -> Result<Bvh> {
     let mut n_channels = 0usize;
     while tok.peek().is_some_and(|t| t.eq_ignore_ascii_case("ROOT")) {
         tok.next("ROOT")?;
-        parse_joint(&mut tok, None, &mut names, &mut parents, &mut nodes, &mut end_sites, &mut n_channels)?;
+        parse_joint(
+            &mut tok,
+            None,
+            &mut names,
+            &mut parents,
+            &mut nodes,
+            &mut end_sites,
+            &mut n_channels,
+        )?;
     }
     if names.is_empty() {
         return Err(tok.err("expected ROOT"));
@@ -225,9 +239,16 @@ fn parse_joint(
     end_sites.push(false);
     tok.expect("{")?;
     tok.expect("OFFSET")?;
-    let offset = Vec3::new(tok.number("OFFSET x")?, tok.number("OFFSET y")?, tok.number("OFFSET z")?);
+    let offset = Vec3::new(
+        tok.number("OFFSET x")?,
+        tok.number("OFFSET y")?,
+        tok.number("OFFSET z")?,
+    );
     let mut channels = Vec::new();
-    if tok.peek().is_some_and(|t| t.eq_ignore_ascii_case("CHANNELS")) {
+    if tok
+        .peek()
+        .is_some_and(|t| t.eq_ignore_ascii_case("CHANNELS"))
+    {
         tok.next("CHANNELS")?;
         let n = tok.count("the channel count")?;
         if n > 6 {
@@ -264,7 +285,15 @@ fn parse_joint(
         }
         if t.eq_ignore_ascii_case("JOINT") {
             tok.depth += 1;
-            parse_joint(tok, Some(index), names, parents, nodes, end_sites, n_channels)?;
+            parse_joint(
+                tok,
+                Some(index),
+                names,
+                parents,
+                nodes,
+                end_sites,
+                n_channels,
+            )?;
             tok.depth -= 1;
         } else if t.eq_ignore_ascii_case("End") {
             tok.expect("Site")?;

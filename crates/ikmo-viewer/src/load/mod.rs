@@ -90,16 +90,25 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Loaded> {
         ));
     }
     if path.is_dir() {
-        return Err(ViewerError::format(path, "is a directory, not a motion file"));
+        return Err(ViewerError::format(
+            path,
+            "is a directory, not a motion file",
+        ));
     }
     if let Some(u) = opts.units_per_metre {
         if !(u.is_finite() && u > 0.0) {
-            return Err(ViewerError::usage("--units-per-metre", format!("must be positive, got {u}")));
+            return Err(ViewerError::usage(
+                "--units-per-metre",
+                format!("must be positive, got {u}"),
+            ));
         }
     }
     if let Some(f) = opts.fps {
         if !(f.is_finite() && f > 0.0) {
-            return Err(ViewerError::usage("--fps", format!("must be positive, got {f}")));
+            return Err(ViewerError::usage(
+                "--fps",
+                format!("must be positive, got {f}"),
+            ));
         }
     }
     let mut notes = Vec::new();
@@ -152,7 +161,12 @@ fn recover(path: &Path, field: &str, feats: &[f32], t: usize, skel: &Skeleton) -
 }
 
 /// The skeleton of a `[T, J, 3]` joints array, given or from `J`.
-fn skeleton_for_joints(path: &Path, field: &str, j: usize, opts: &LoadOptions) -> Result<&'static Skeleton> {
+fn skeleton_for_joints(
+    path: &Path,
+    field: &str,
+    j: usize,
+    opts: &LoadOptions,
+) -> Result<&'static Skeleton> {
     let skel = match &opts.skeleton {
         Some(name) => skeleton_by_name(path, name)?,
         None => Skeleton::from_joint_count("joints", j).map_err(|_| {
@@ -167,7 +181,11 @@ fn skeleton_for_joints(path: &Path, field: &str, j: usize, opts: &LoadOptions) -
         return Err(ViewerError::field(
             path,
             field,
-            format!("{j} joints, but the {} skeleton has {}", skel.name, skel.n_joints()),
+            format!(
+                "{j} joints, but the {} skeleton has {}",
+                skel.name,
+                skel.n_joints()
+            ),
         ));
     }
     Ok(skel)
@@ -193,7 +211,10 @@ fn from_npy(path: &Path, a: &Array, opts: &LoadOptions) -> Result<Motion> {
                         ViewerError::field(
                             path,
                             "array",
-                            format!("shape {}: expected joints [T, 22|21, 3] or features [T, 263|251]", a.shape_text()),
+                            format!(
+                                "shape {}: expected joints [T, 22|21, 3] or features [T, 263|251]",
+                                a.shape_text()
+                            ),
                         )
                     })?,
             };
@@ -201,7 +222,11 @@ fn from_npy(path: &Path, a: &Array, opts: &LoadOptions) -> Result<Motion> {
                 return Err(ViewerError::field(
                     path,
                     "array",
-                    format!("{d} feature dims, but {} features have {}", skel.name, skel.layout().dim),
+                    format!(
+                        "{d} feature dims, but {} features have {}",
+                        skel.name,
+                        skel.layout().dim
+                    ),
                 ));
             }
             (t, recover(path, "array", &values, t, skel)?, skel)
@@ -210,12 +235,19 @@ fn from_npy(path: &Path, a: &Array, opts: &LoadOptions) -> Result<Motion> {
             return Err(ViewerError::field(
                 path,
                 "array",
-                format!("shape {}: expected joints [T, 22|21, 3] or features [T, 263|251]", a.shape_text()),
+                format!(
+                    "shape {}: expected joints [T, 22|21, 3] or features [T, 263|251]",
+                    a.shape_text()
+                ),
             ))
         }
     };
     if t == 0 {
-        return Err(ViewerError::field(path, "array", "the motion has no frames"));
+        return Err(ViewerError::field(
+            path,
+            "array",
+            "the motion has no frames",
+        ));
     }
     let scale = 1.0 / opts.units_per_metre.unwrap_or(skel.units_per_metre);
     Motion::new(
@@ -258,13 +290,21 @@ fn from_npz(path: &Path, z: &BTreeMap<String, Array>, opts: &LoadOptions) -> Res
             return Err(ViewerError::field(
                 path,
                 "joints",
-                format!("{j} joints, but the file's skeleton {:?} has {}", skel.name, skel.n_joints()),
+                format!(
+                    "{j} joints, but the file's skeleton {:?} has {}",
+                    skel.name,
+                    skel.n_joints()
+                ),
             ));
         }
         (t, float_array(path, "joints", a)?, skel)
     } else if let Some(a) = z.get("features") {
         let &[t, d] = a.shape.as_slice() else {
-            return Err(ViewerError::field(path, "features", format!("expected [T, D], got {}", a.shape_text())));
+            return Err(ViewerError::field(
+                path,
+                "features",
+                format!("expected [T, D], got {}", a.shape_text()),
+            ));
         };
         let skel = match &skel_name {
             Some(n) => skeleton_by_name(path, n)?,
@@ -280,7 +320,11 @@ fn from_npz(path: &Path, z: &BTreeMap<String, Array>, opts: &LoadOptions) -> Res
             return Err(ViewerError::field(
                 path,
                 "features",
-                format!("{d} dims, but {} features have {}", skel.name, skel.layout().dim),
+                format!(
+                    "{d} dims, but {} features have {}",
+                    skel.name,
+                    skel.layout().dim
+                ),
             ));
         }
         let f = float_array(path, "features", a)?;
@@ -288,11 +332,18 @@ fn from_npz(path: &Path, z: &BTreeMap<String, Array>, opts: &LoadOptions) -> Res
     } else {
         return Err(ViewerError::format(
             path,
-            format!("not an ikmo motion file (no 'joints' or 'features' array; keys: {})", keys()),
+            format!(
+                "not an ikmo motion file (no 'joints' or 'features' array; keys: {})",
+                keys()
+            ),
         ));
     };
     if t == 0 {
-        return Err(ViewerError::field(path, "joints", "the motion has no frames"));
+        return Err(ViewerError::field(
+            path,
+            "joints",
+            "the motion has no frames",
+        ));
     }
     let j = skel.n_joints();
     let scale = 1.0 / opts.units_per_metre.unwrap_or(skel.units_per_metre);
@@ -302,11 +353,15 @@ fn from_npz(path: &Path, z: &BTreeMap<String, Array>, opts: &LoadOptions) -> Res
             None => Ok(None),
             Some(a) => {
                 if a.shape != [t] {
-                    return Err(ViewerError::field(path, name, format!("expected ({t},), got {}", a.shape_text())));
+                    return Err(ViewerError::field(
+                        path,
+                        name,
+                        format!("expected ({t},), got {}", a.shape_text()),
+                    ));
                 }
-                a.as_mask()
-                    .map(Some)
-                    .ok_or_else(|| ViewerError::field(path, name, "expected booleans, found strings"))
+                a.as_mask().map(Some).ok_or_else(|| {
+                    ViewerError::field(path, name, "expected booleans, found strings")
+                })
             }
         }
     };
@@ -314,11 +369,17 @@ fn from_npz(path: &Path, z: &BTreeMap<String, Array>, opts: &LoadOptions) -> Res
         None => None,
         Some(a) => {
             if a.shape != [t, 3] {
-                return Err(ViewerError::field(path, "traj", format!("expected ({t}, 3), got {}", a.shape_text())));
+                return Err(ViewerError::field(
+                    path,
+                    "traj",
+                    format!("expected ({t}, 3), got {}", a.shape_text()),
+                ));
             }
             let points = to_points(&float_array(path, "traj", a)?, scale);
             let mask = mask_of("traj_mask")?.unwrap_or_else(|| vec![true; t]);
-            mask.iter().any(|&m| m).then_some(Trajectory { points, mask })
+            mask.iter()
+                .any(|&m| m)
+                .then_some(Trajectory { points, mask })
         }
     };
     let poses = match z.get("poses") {
@@ -328,7 +389,11 @@ fn from_npz(path: &Path, z: &BTreeMap<String, Array>, opts: &LoadOptions) -> Res
                 return Err(ViewerError::field(
                     path,
                     "poses",
-                    format!("expected {}, got {}", shape_text(&[t, j, 3]), a.shape_text()),
+                    format!(
+                        "expected {}, got {}",
+                        shape_text(&[t, j, 3]),
+                        a.shape_text()
+                    ),
                 ));
             }
             let joints = to_points(&float_array(path, "poses", a)?, scale);
@@ -338,12 +403,20 @@ fn from_npz(path: &Path, z: &BTreeMap<String, Array>, opts: &LoadOptions) -> Res
     };
     let fps = match (opts.fps, z.get("fps")) {
         (Some(f), _) => f,
-        (None, Some(a)) => a
-            .as_scalar()
-            .ok_or_else(|| ViewerError::field(path, "fps", format!("expected a number, got shape {}", a.shape_text())))?,
+        (None, Some(a)) => a.as_scalar().ok_or_else(|| {
+            ViewerError::field(
+                path,
+                "fps",
+                format!("expected a number, got shape {}", a.shape_text()),
+            )
+        })?,
         (None, None) => skel.fps,
     };
-    let text = z.get("text").and_then(Array::as_str).unwrap_or_default().to_string();
+    let text = z
+        .get("text")
+        .and_then(Array::as_str)
+        .unwrap_or_default()
+        .to_string();
     Motion::new(
         path,
         kind_of(skel),
@@ -357,7 +430,12 @@ fn from_npz(path: &Path, z: &BTreeMap<String, Array>, opts: &LoadOptions) -> Res
     )
 }
 
-fn from_bvh(path: &Path, b: &bvh::Bvh, opts: &LoadOptions, notes: &mut Vec<String>) -> Result<Motion> {
+fn from_bvh(
+    path: &Path,
+    b: &bvh::Bvh,
+    opts: &LoadOptions,
+    notes: &mut Vec<String>,
+) -> Result<Motion> {
     let units = match opts.units_per_metre {
         Some(u) => u,
         None => {
@@ -394,9 +472,20 @@ fn from_bvh(path: &Path, b: &bvh::Bvh, opts: &LoadOptions, notes: &mut Vec<Strin
         .filter(|(_, e)| !**e)
         .map(|(n, _)| n.as_str())
         .collect();
-    let kind = if real.iter().map(|s| s.to_ascii_lowercase()).eq(ikmo_kin::HUMANML3D.joint_names.iter().map(|s| s.to_string())) {
+    let kind = if real
+        .iter()
+        .map(|s| s.to_ascii_lowercase())
+        .eq(ikmo_kin::HUMANML3D
+            .joint_names
+            .iter()
+            .map(|s| s.to_string()))
+    {
         SkeletonKind::HumanMl3d
-    } else if real.iter().map(|s| s.to_ascii_lowercase()).eq(ikmo_kin::KIT.joint_names.iter().map(|s| s.to_string())) {
+    } else if real
+        .iter()
+        .map(|s| s.to_ascii_lowercase())
+        .eq(ikmo_kin::KIT.joint_names.iter().map(|s| s.to_string()))
+    {
         SkeletonKind::Kit
     } else {
         SkeletonKind::Custom

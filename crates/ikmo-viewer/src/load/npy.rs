@@ -86,7 +86,11 @@ pub fn shape_text(shape: &[usize]) -> String {
         [n] => format!("({n},)"),
         _ => format!(
             "({})",
-            shape.iter().map(ToString::to_string).collect::<Vec<_>>().join(", ")
+            shape
+                .iter()
+                .map(ToString::to_string)
+                .collect::<Vec<_>>()
+                .join(", ")
         ),
     }
 }
@@ -108,8 +112,9 @@ pub fn read_npy(path: &Path) -> Result<Array> {
 /// [`ViewerError::Format`] when the archive or one of its members is unreadable.
 pub fn read_npz(path: &Path) -> Result<BTreeMap<String, Array>> {
     let file = File::open(path).map_err(|e| ViewerError::io(path, e))?;
-    let mut archive = zip::ZipArchive::new(BufReader::new(file))
-        .map_err(|e| ViewerError::format(path, format!("not a readable .npz (zip) archive: {e}")))?;
+    let mut archive = zip::ZipArchive::new(BufReader::new(file)).map_err(|e| {
+        ViewerError::format(path, format!("not a readable .npz (zip) archive: {e}"))
+    })?;
     let mut out = BTreeMap::new();
     for i in 0..archive.len() {
         let mut member = archive
@@ -152,10 +157,15 @@ fn read_array<R: Read>(reader: R, available: u64, path: &Path, name: &str) -> Re
             )))
         }
     };
-    let count = shape.iter().try_fold(1u64, |acc, &d| acc.checked_mul(d as u64));
+    let count = shape
+        .iter()
+        .try_fold(1u64, |acc, &d| acc.checked_mul(d as u64));
     let item = type_str.num_bytes().unwrap_or(0) as u64;
     // Refuse headers that claim more data than the file holds (no allocation from a lie).
-    if count.and_then(|c| c.checked_mul(item)).is_none_or(|bytes| bytes > available) {
+    if count
+        .and_then(|c| c.checked_mul(item))
+        .is_none_or(|bytes| bytes > available)
+    {
         return Err(bad(format!(
             "header claims {} of dtype {type_str}, more than the {available} bytes stored",
             shape_text(&shape)
@@ -185,7 +195,8 @@ fn read_array<R: Read>(reader: R, available: u64, path: &Path, name: &str) -> Re
         }
         (TypeChar::Object, _) => {
             return Err(bad(
-                "is a pickled object array; the viewer never unpickles (save plain arrays)".to_string(),
+                "is a pickled object array; the viewer never unpickles (save plain arrays)"
+                    .to_string(),
             ))
         }
         _ => return Err(bad(format!("dtype {type_str} is not supported"))),

@@ -1,0 +1,189 @@
+"""Control signals: world-space trajectory and keyframe poses, how training draws them from
+real motions, and how they become encoder inputs.
+
+A :class:`Controls` holds, per batch element and frame, a pelvis target and a keyframe pose
+with their validity masks, in the skeleton's units (metres for HumanML3D). Keyframe poses
+keep their absolute heights; their x/z placement does not matter (Align moves them).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+import torch
+
+from ikmo.errors import ShapeError, SpecError
+from ikmo.model.config import ControlConfig
+from ikmo.skeleton import Skeleton
+
+#: The paper's sparsity levels: 1, 2, 5 frames, 25 % (49 of 196) and 100 % of the frames.
+SPARSITY_LEVELS: tuple[str, ...] = ("1", "2", "5", "25%", "100%")
+
+
+@dataclass
+class Controls:
+    """World-space controls of a batch: ``traj [B,T,3]``, ``traj_mask [B,T]``,
+    ``poses [B,T,J,3]``, ``pose_mask [B,T]`` (torch tensors)."""
+
+    traj: torch.Tensor
+    traj_mask: torch.Tensor
+    poses: torch.Tensor
+    pose_mask: torch.Tensor
+
+    def __post_init__(self) -> None:
+        b, t = self.traj_mask.shape
+        j = self.poses.shape[2] if self.poses.ndim == 4 else -1
+        for name, arr, shape in (
+            ("traj", self.traj, (b, t, 3)),
+            ("pose_mask", self.pose_mask, (b, t)),
+            ("poses", self.poses, (b, t, j, 3)),
+        ):
+            if tuple(arr.shape) != shape:
+                raise ShapeError(f"controls.{name}: expected {list(shape)}, got {list(arr.shape)}")
+        self.traj_mask = self.traj_mask.bool()
+        self.pose_mask = self.pose_mask.bool()
+        for name, arr, mask in (("traj", self.traj, self.traj_mask), ("poses", self.poses, self.pose_mask)):
+            if not torch.isfinite(arr[mask]).all():
+                raise SpecError(f"controls.{name}: NaN or infinity at a controlled frame")
+
+    @property
+    def batch(self) -> int:
+        return int(self.traj_mask.shape[0])
+
+    @property
+    def frames(self) -> int:
+        return int(self.traj_mask.shape[1])
+
+    def to(self, device: torch.device | str) -> Controls:
+        return Controls(self.traj.to(device), self.traj_mask.to(device), self.poses.to(device), self.pose_mask.to(device))
+
+    def repeat(self, n: int) -> Controls:
+        """Each element repeated ``n`` times along the batch (for CFG or several seeds)."""
+        return Controls(*(x.repeat_interleave(n, dim=0) for x in (self.traj, self.traj_mask, self.poses, self.pose_mask)))
+
+    def without_traj(self) -> Controls:
+        return replace(self, traj_mask=torch.zeros_like(self.traj_mask))
+
+    def without_poses(self) -> Controls:
+        return replace(self, pose_mask=torch.zeros_like(self.pose_mask))
+
+    @classmethod
+    def empty(cls, batch: int, frames: int, n_joints: int = 22) -> Controls:
+        return cls(
+            torch.zeros(batch, frames, 3),
+            torch.zeros(batch, frames, dtype=torch.bool),
+            torch.zeros(batch, frames, n_joints, 3),
+            torch.zeros(batch, frames, dtype=torch.bool),
+        )
+
+    @classmethod
+    def from_numpy(cls, traj, traj_mask, poses, pose_mask) -> Controls:
+        """One sequence (``[T, ...]``) or a batch of numpy arrays."""
+        arrays = [np.asarray(a) for a in (traj, traj_mask, poses, pose_mask)]
+        if arrays[1].ndim == 1:
+            arrays = [a[None] for a in arrays]
+        return cls(
+            torch.from_numpy(arrays[0].astype(np.float32)),
+            torch.from_numpy(arrays[1].astype(bool)),
+            torch.from_numpy(arrays[2].astype(np.float32)),
+            torch.from_numpy(arrays[3].astype(bool)),
+        )
+
+
+def frames_for_level(level: str | int, length: int) -> int:
+    """How many of ``length`` frames a sparsity level controls: ``"5"`` is five frames,
+    ``"25%"`` a quarter of them (49 of 196, as the paper), at least one, at most all."""
+    text = str(level).strip()
+    try:
+        n = round(float(text[:-1]) / 100 * length) if text.endswith("%") else int(text)
+    except ValueError:
+        raise ValueError(f"sparsity level: expected a frame count like '5' or a share like '25%', got {level!r}") from None
+    return max(1, min(n, length))
+
+
+def _choose_frames(length: int, count: int, total: int, generator: torch.Generator) -> torch.Tensor:
+    mask = torch.zeros(total, dtype=torch.bool)
+    idx = torch.randperm(length, generator=generator)[:count]
+    mask[idx] = True
+    return mask
+
+
+def random_rotation_matrices(n: int, max_degrees: float, generator: torch.Generator) -> torch.Tensor:
+    """``[n, 3, 3]`` rotations about uniformly random axes by angles uniform in ±max_degrees."""
+    axis = torch.randn(n, 3, generator=generator)
+    axis = axis / axis.norm(dim=-1, keepdim=True).clamp(min=1e-8)
+    angle = (torch.rand(n, generator=generator) * 2 - 1) * math.radians(max_degrees)
+    k = torch.zeros(n, 3, 3)
+    k[:, 0, 1], k[:, 0, 2] = -axis[:, 2], axis[:, 1]
+    k[:, 1, 0], k[:, 1, 2] = axis[:, 2], -axis[:, 0]
+    k[:, 2, 0], k[:, 2, 1] = -axis[:, 1], axis[:, 0]
+    s, c = torch.sin(angle)[:, None, None], torch.cos(angle)[:, None, None]
+    return torch.eye(3).expand(n, 3, 3) + s * k + (1 - c) * (k @ k)
+
+
+def rotate_poses(poses: torch.Tensor, rotations: torch.Tensor) -> torch.Tensor:
+    """Rotate each pose ``[N, J, 3]`` about its own pelvis by ``rotations [N, 3, 3]``."""
+    root = poses[:, :1]
+    return (poses - root) @ rotations.transpose(1, 2) + root
+
+
+def sample_training_controls(
+    joints: torch.Tensor,
+    lengths: torch.Tensor,
+    cfg: ControlConfig,
+    generator: torch.Generator,
+    *,
+    levels: tuple[str, ...] | None = None,
+    rotate_degrees: float | None = None,
+) -> Controls:
+    """Controls drawn from real motions as the paper trains: trajectory frames and keyframe
+    frames sampled independently along time, each at a sparsity drawn from ``levels``;
+    keyframe poses get small random global rotations (``cfg.pose_rotation_deg``)."""
+    levels = cfg.sparsity_levels if levels is None else levels
+    rotate_degrees = cfg.pose_rotation_deg if rotate_degrees is None else rotate_degrees
+    b, t, _, _ = joints.shape
+    traj_mask = torch.zeros(b, t, dtype=torch.bool)
+    pose_mask = torch.zeros(b, t, dtype=torch.bool)
+    for i in range(b):
+        n = int(lengths[i])
+        lt = levels[int(torch.randint(len(levels), (1,), generator=generator))]
+        lp = levels[int(torch.randint(len(levels), (1,), generator=generator))]
+        traj_mask[i] = _choose_frames(n, frames_for_level(lt, n), t, generator)
+        pose_mask[i] = _choose_frames(n, frames_for_level(lp, n), t, generator)
+    poses = joints.clone()
+    if rotate_degrees > 0:
+        flat = poses.reshape(b * t, *poses.shape[2:])
+        rot = random_rotation_matrices(b * t, rotate_degrees, generator)
+        poses = rotate_poses(flat, rot).reshape(poses.shape)
+    traj = joints[:, :, 0].clone()
+    return Controls(
+        traj * traj_mask[..., None],
+        traj_mask,
+        poses * pose_mask[..., None, None],
+        pose_mask,
+    )
+
+
+def encoder_inputs(controls: Controls, skeleton: Skeleton, cfg: ControlConfig) -> dict[str, torch.Tensor]:
+    """The ControlNet's inputs: per-frame ``traj_input [B,T,4]`` and ``pose_input [B,T,3J+1]``
+    (dual mode) or ``hint_input [B,T,4J]`` (single mode), zero where a frame is uncontrolled."""
+    scale = skeleton.units_per_metre * cfg.traj_scale
+    tm = controls.traj_mask.to(controls.traj.dtype)[..., None]
+    pm = controls.pose_mask.to(controls.poses.dtype)
+    if cfg.mode == "dual":
+        traj = torch.cat([controls.traj / scale * tm, tm], dim=-1)
+        local = (controls.poses - controls.poses[:, :, :1]) / skeleton.units_per_metre
+        pose = torch.cat([local.flatten(2) * pm[..., None], pm[..., None]], dim=-1)
+        return {"traj_input": traj, "pose_input": pose}
+    # Single mechanism: global positions of the pelvis (trajectory frames) and of all joints
+    # (keyframes), each with a per-joint validity flag.
+    j = controls.poses.shape[2]
+    hint = controls.poses.clone()
+    joint_mask = controls.pose_mask[..., None].expand(-1, -1, j).clone()
+    on_traj = controls.traj_mask
+    hint[:, :, 0] = torch.where(on_traj[..., None], controls.traj, hint[:, :, 0])
+    joint_mask[:, :, 0] |= on_traj
+    valid = joint_mask.to(hint.dtype)[..., None]
+    return {"hint_input": torch.cat([hint / scale * valid, valid], dim=-1).flatten(2)}

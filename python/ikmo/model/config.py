@@ -1,0 +1,92 @@
+"""Model and control configuration, as plain dataclasses saved beside the weights."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """The denoiser's shape. Defaults are the CPU preset; ``PRESETS["paper"]`` is the paper's."""
+
+    feature_dim: int = 263  # 263 HumanML3D, 251 KIT
+    skeleton: str = "humanml3d"
+    latent_dim: int = 256
+    layers: int = 4
+    heads: int = 4
+    ff_dim: int = 512
+    dropout: float = 0.1
+    max_frames: int = 196
+    text_encoder: str = "minilm"
+    text_dim: int = 384
+    text_drop_prob: float = 0.1  # classifier-free guidance: text dropped this often in training
+    diffusion_steps: int = 1000
+    noise_schedule: str = "cosine"
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> ModelConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"model config: unknown keys {sorted(unknown)}")
+        return cls(**d)
+
+    def __post_init__(self) -> None:
+        if self.latent_dim % self.heads:
+            raise ValueError(f"latent_dim ({self.latent_dim}) must be a multiple of heads ({self.heads})")
+        if not 0 <= self.text_drop_prob < 1:
+            raise ValueError(f"text_drop_prob must be in [0, 1), got {self.text_drop_prob}")
+
+
+PRESETS: dict[str, ModelConfig] = {
+    # The paper's (MDM/OmniControl) sizes.
+    "paper": ModelConfig(latent_dim=512, layers=8, heads=4, ff_dim=1024, dropout=0.1),
+    # Trains on a 2-core CPU in hours; the shipped default uses it.
+    "cpu": ModelConfig(latent_dim=256, layers=4, heads=4, ff_dim=512, dropout=0.1),
+    # For tests: seconds.
+    "tiny": ModelConfig(latent_dim=32, layers=2, heads=2, ff_dim=64, dropout=0.0),
+}
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """The Motion ControlNet and its encoders.
+
+    ``mode="dual"`` is IKMo: separate Trajectory and Pose encoders, fused. ``"single"`` is the
+    OmniControl-style baseline: one hint encoder over global positions of the pelvis and the
+    keyframe joints.
+    """
+
+    mode: str = "dual"
+    fusion: str = "sum"  # "sum" or "concat" (concatenate, then a linear layer)
+    encoder_hidden: int = 256
+    pose_rotation_deg: float = 15.0  # max random global pose rotation in training; 0 turns it off
+    sparsity_levels: tuple[str, ...] = ("1", "2", "5", "25%", "100%")  # frame counts or shares of the length
+    traj_scale: float = 2.0  # metres to encoder units: positions are divided by this
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("dual", "single"):
+            raise ValueError(f"control mode: expected 'dual' or 'single', got {self.mode!r}")
+        if self.fusion not in ("sum", "concat"):
+            raise ValueError(f"control fusion: expected 'sum' or 'concat', got {self.fusion!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["sparsity_levels"] = list(self.sparsity_levels)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> ControlConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"control config: unknown keys {sorted(unknown)}")
+        d = dict(d)
+        if "sparsity_levels" in d:
+            d["sparsity_levels"] = tuple(d["sparsity_levels"])
+        return cls(**d)

@@ -1,0 +1,112 @@
+"""Motion ControlNet: a trainable copy of the denoiser's encoder fed by control encoders.
+
+Dual mode (IKMo): a Trajectory Encoder (pelvis xyz + validity, per frame) and a Pose Encoder
+(22 root-relative joints + validity, per frame) run in parallel; their features are fused
+and added to the embedded noisy motion entering the copied encoder. Each copied layer's
+output goes through a zero-initialised linear layer and is added to the matching base
+layer, so a fresh ControlNet leaves the base model's output unchanged.
+
+Single mode (the OmniControl-style baseline): one hint encoder over the global positions of
+the pelvis and the keyframe joints.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+from torch import nn
+
+from ikmo.model.config import ControlConfig, ModelConfig
+from ikmo.model.denoiser import MotionDenoiser
+
+
+def zero_linear(dim: int) -> nn.Linear:
+    layer = nn.Linear(dim, dim)
+    nn.init.zeros_(layer.weight)
+    nn.init.zeros_(layer.bias)
+    return layer
+
+
+class FrameEncoder(nn.Module):
+    """Per-frame MLP over ``[B, T, in_dim]`` controls; its last layer starts at zero so the
+    untrained encoder adds nothing."""
+
+    def __init__(self, in_dim: int, hidden: int, out_dim: int) -> None:
+        super().__init__()
+        self.net = nn.Sequential(nn.Linear(in_dim, hidden), nn.SiLU(), nn.Linear(hidden, hidden), nn.SiLU())
+        self.out = nn.Linear(hidden, out_dim)
+        nn.init.zeros_(self.out.weight)
+        nn.init.zeros_(self.out.bias)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.out(self.net(x))
+
+
+class MotionControlNet(nn.Module):
+    """Produces per-layer residuals for a :class:`MotionDenoiser` from control signals."""
+
+    def __init__(self, model_cfg: ModelConfig, control_cfg: ControlConfig, n_joints: int) -> None:
+        super().__init__()
+        self.model_cfg = model_cfg
+        self.cfg = control_cfg
+        self.n_joints = n_joints
+        d = model_cfg.latent_dim
+        h = control_cfg.encoder_hidden
+        if control_cfg.mode == "dual":
+            self.traj_encoder = FrameEncoder(4, h, d)  # xyz + valid
+            self.pose_encoder = FrameEncoder(3 * n_joints + 1, h, d)  # root-relative joints + valid
+            self.fuse = nn.Linear(2 * d, d) if control_cfg.fusion == "concat" else None
+        else:
+            self.hint_encoder = FrameEncoder(4 * n_joints, h, d)  # global xyz + valid per joint
+        # The trainable copy (filled by `from_denoiser`; random init otherwise).
+        base = MotionDenoiser(model_cfg)
+        self.input_proj = base.input_proj
+        self.time_embed = base.time_embed
+        self.text_proj = base.text_proj
+        self.positions = base.positions
+        self.layers = base.layers
+        self.zero_out = nn.ModuleList(zero_linear(d) for _ in range(model_cfg.layers))
+
+    @classmethod
+    def from_denoiser(cls, base: MotionDenoiser, control_cfg: ControlConfig, n_joints: int) -> MotionControlNet:
+        """A ControlNet whose copied parts start from ``base``'s weights."""
+        net = cls(base.cfg, control_cfg, n_joints)
+        for name in ("input_proj", "time_embed", "text_proj", "layers"):
+            setattr(net, name, copy.deepcopy(getattr(base, name)))
+        return net
+
+    def encode_controls(self, controls: dict[str, torch.Tensor]) -> torch.Tensor:
+        """``[B, T, d]`` control features from the encoder inputs prepared by ``ikmo.control``."""
+        if self.cfg.mode == "dual":
+            traj = self.traj_encoder(controls["traj_input"])
+            pose = self.pose_encoder(controls["pose_input"])
+            if self.fuse is not None:
+                return self.fuse(torch.cat([traj, pose], dim=-1))
+            return traj + pose
+        return self.hint_encoder(controls["hint_input"])
+
+    def forward(
+        self,
+        x_t: torch.Tensor,
+        t: torch.Tensor,
+        text: torch.Tensor,
+        frame_mask: torch.Tensor,
+        controls: dict[str, torch.Tensor],
+        *,
+        text_keep: torch.Tensor | None = None,
+    ) -> list[torch.Tensor]:
+        """One residual ``[B, T+1, d]`` per base layer."""
+        b = x_t.shape[0]
+        h = self.input_proj(x_t) + self.encode_controls(controls)  # (B, T, d)
+        text_emb = self.text_proj(text)
+        if text_keep is not None:
+            text_emb = text_emb * text_keep[:, None].to(text_emb.dtype)
+        cond = (self.time_embed(t) + text_emb).unsqueeze(1)
+        h = self.positions(torch.cat([cond, h], dim=1))  # (B, T+1, d)
+        pad = torch.cat([torch.zeros(b, 1, dtype=torch.bool, device=x_t.device), ~frame_mask], dim=1)
+        out = []
+        for layer, zero in zip(self.layers, self.zero_out, strict=True):
+            h = layer(h, src_key_padding_mask=pad)
+            out.append(zero(h))
+        return out
