@@ -21,6 +21,9 @@ app = typer.Typer(
 # Modules that contribute commands, in the order `ikmo --help` lists them.
 AREAS: list[str] = [
     "ikmo.kin_cli",
+    "ikmo.train.cli",
+    "ikmo.data.cli",
+    "ikmo.agents.cli",
     "ikmo.export.cli",
 ]
 

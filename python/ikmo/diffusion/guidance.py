@@ -1,0 +1,110 @@
+"""Motion Optimization (stage 1 of IKMo): gradient steps on the posterior mean toward the
+controls, where OmniControl applies its spatial guidance.
+
+At each reverse step the posterior mean μ is moved ``n`` times by
+``μ ← μ − τ · max(σ², σ²_min) · ∇_μ [α L_traj(μ) + (1 − α) L_pose(μ)]``, with the adaptive
+α of the paper and the gradient from the Rust kernel on CPU (the torch twin elsewhere).
+Late steps (original t < ``late_t``) get ``late_iters`` iterations instead of
+``early_iters``; with a respaced chain each step covers ``stride = T/K`` original steps, so
+iterations are scaled by the stride to keep the total guidance comparable.
+
+The single-mechanism baseline (``objective="joints"``) uses OmniControl's loss instead: the
+summed distance of the controlled joints to global targets (pelvis on trajectory frames,
+every joint on keyframes), scaled by ``20 / max keyframes`` as OmniControl does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+
+from ikmo import kinematics
+from ikmo.control import Controls
+from ikmo.skeleton import Skeleton
+
+
+@dataclass(frozen=True)
+class GuidanceConfig:
+    """Strength and schedule of Motion Optimization."""
+
+    tau: float = 20.0
+    min_variance: float = 0.01
+    early_iters: int = 10
+    late_iters: int = 500
+    late_t: int = 10
+    scale_with_stride: bool = True
+    objective: str = "ikmo"  # "ikmo" (L_traj + L_pose with Align) or "joints" (OmniControl)
+    backend: str = "auto"  # "auto", "rust" or "torch"
+
+    def __post_init__(self) -> None:
+        if self.objective not in ("ikmo", "joints"):
+            raise ValueError(f"guidance objective: expected 'ikmo' or 'joints', got {self.objective!r}")
+        if self.tau < 0 or self.early_iters < 0 or self.late_iters < 0:
+            raise ValueError("guidance: tau and iteration counts must be non-negative")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class MotionOptimization:
+    """Applies the configured guidance to posterior means; holds the controls of one batch."""
+
+    def __init__(
+        self,
+        cfg: GuidanceConfig,
+        controls: Controls,
+        mean: torch.Tensor,
+        std: torch.Tensor,
+        skeleton: Skeleton,
+    ) -> None:
+        self.cfg = cfg
+        self.controls = controls
+        self.mean = mean.float()
+        self.std = std.float()
+        self.skeleton = skeleton
+        self.last_losses: tuple[torch.Tensor, torch.Tensor] | None = None
+        if cfg.objective == "joints":
+            hint, mask = joint_targets(controls)
+            self._hint, self._mask = hint, mask
+            keyframes = mask.sum(dim=1).max(dim=-1).values.clamp(min=1)  # [B], as OmniControl
+            self._scale = (20.0 / keyframes.float()).view(-1, 1, 1)
+
+    def iterations(self, t: int, stride: int) -> int:
+        n = self.cfg.late_iters if t < self.cfg.late_t else self.cfg.early_iters
+        return n * stride if self.cfg.scale_with_stride else n
+
+    def gradient(self, x: torch.Tensor) -> torch.Tensor:
+        """``∇`` of the objective at normalised features ``x [B, T, D]``."""
+        c = self.controls
+        if self.cfg.objective == "ikmo":
+            res = kinematics.guidance_grad(
+                x, self.mean, self.std, c.traj, c.traj_mask, c.poses, c.pose_mask, self.skeleton, backend=self.cfg.backend
+            )
+            self.last_losses = (res.l_traj, res.l_pose)
+            return res.grad
+        loss, grad = kinematics.joint_loss_grad(x, self.mean, self.std, self._hint, self._mask, self.skeleton, backend=self.cfg.backend)
+        self.last_losses = (loss, torch.zeros_like(loss))
+        return grad * self._scale
+
+    @torch.no_grad()
+    def __call__(self, mu: torch.Tensor, variance: torch.Tensor, t: int, stride: int = 1) -> torch.Tensor:
+        """The guided posterior mean."""
+        if self.cfg.tau == 0:
+            return mu
+        step = self.cfg.tau * variance.clamp(min=self.cfg.min_variance).view(-1, 1, 1).to(mu.dtype)
+        x = mu
+        for _ in range(self.iterations(t, stride)):
+            x = x - step * self.gradient(x).to(mu.dtype)
+        return x
+
+
+def joint_targets(controls: Controls) -> tuple[torch.Tensor, torch.Tensor]:
+    """Global per-joint targets for the single-mechanism baseline: the pelvis on trajectory
+    frames, every joint on keyframes (the keyframe pose taken as global)."""
+    j = controls.poses.shape[2]
+    hint = controls.poses.clone()
+    mask = controls.pose_mask[..., None].expand(-1, -1, j).clone()
+    hint[:, :, 0] = torch.where(controls.traj_mask[..., None], controls.traj, hint[:, :, 0])
+    mask[:, :, 0] |= controls.traj_mask
+    return hint, mask

@@ -1,0 +1,144 @@
+"""Checkpoints: one folder with ``config.json`` and ``model.safetensors`` (never pickle).
+
+``config.json`` records the architecture (model and control configs), the skeleton and
+what the weights were trained on; ``model.safetensors`` holds ``denoiser.*``, optionally
+``controlnet.*``, and the feature statistics ``stats.mean``/``stats.std`` the model was
+trained with. Saving goes through a temporary folder, so an interrupted save never leaves
+a half-written checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors.torch import load_file, save_file
+
+from ikmo.errors import CheckpointError
+from ikmo.model.config import ControlConfig, ModelConfig
+from ikmo.model.controlnet import MotionControlNet
+from ikmo.model.denoiser import MotionDenoiser
+from ikmo.skeleton import Skeleton, get_skeleton
+
+FORMAT = "ikmo-checkpoint"
+VERSION = 1
+CONFIG = "config.json"
+WEIGHTS = "model.safetensors"
+
+
+@dataclass
+class Checkpoint:
+    """A denoiser, an optional ControlNet, and the statistics they were trained with."""
+
+    model_cfg: ModelConfig
+    denoiser: MotionDenoiser
+    mean: torch.Tensor
+    std: torch.Tensor
+    control_cfg: ControlConfig | None = None
+    controlnet: MotionControlNet | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def skeleton(self) -> Skeleton:
+        return get_skeleton(self.model_cfg.skeleton)
+
+    @property
+    def kind(self) -> str:
+        return "ikmo" if self.controlnet is not None else "base"
+
+    def save(self, path: str | Path, extra: dict[str, bytes] | None = None) -> Path:
+        """Write to the folder ``path`` (replacing an older checkpoint there atomically);
+        ``extra`` files (name → bytes, e.g. a training state) are written into it too."""
+        path = Path(path)
+        tensors = {f"denoiser.{k}": v.detach().contiguous() for k, v in self.denoiser.state_dict().items()}
+        if self.controlnet is not None:
+            tensors.update({f"controlnet.{k}": v.detach().contiguous() for k, v in self.controlnet.state_dict().items()})
+        tensors["stats.mean"] = self.mean.float().contiguous()
+        tensors["stats.std"] = self.std.float().contiguous()
+        config = {
+            "format": FORMAT,
+            "version": VERSION,
+            "kind": self.kind,
+            "model": self.model_cfg.to_dict(),
+            "control": self.control_cfg.to_dict() if self.control_cfg is not None else None,
+            "meta": self.meta,
+        }
+        tmp = path.with_name(f".{path.name}.partial")
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+        save_file(tensors, str(tmp / WEIGHTS), metadata={"format": FORMAT})
+        (tmp / CONFIG).write_text(json.dumps(config, indent=2))
+        for name, data in (extra or {}).items():
+            (tmp / name).write_bytes(data)
+        old = path.with_name(f".{path.name}.old")
+        if path.exists():
+            shutil.rmtree(old, ignore_errors=True)
+            os.replace(path, old)
+        os.replace(tmp, path)
+        shutil.rmtree(old, ignore_errors=True)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path, *, map_location: str = "cpu") -> Checkpoint:
+        """Read a checkpoint folder (or the ``model.safetensors`` inside one)."""
+        path = Path(path)
+        folder = path.parent if path.suffix == ".safetensors" else path
+        config_path, weights_path = folder / CONFIG, folder / WEIGHTS
+        if not folder.exists():
+            raise CheckpointError(f"{folder}: no such checkpoint")
+        for p in (config_path, weights_path):
+            if not p.is_file():
+                raise CheckpointError(f"{folder}: not an ikmo checkpoint (missing {p.name})")
+        try:
+            config = json.loads(config_path.read_text())
+        except json.JSONDecodeError as e:
+            raise CheckpointError(f"{config_path}: not valid JSON ({e})") from None
+        if config.get("format") != FORMAT:
+            raise CheckpointError(f"{config_path}: format is {config.get('format')!r}, expected {FORMAT!r}")
+        if config.get("version", 0) > VERSION:
+            raise CheckpointError(f"{config_path}: version {config['version']} is newer than this ikmo reads ({VERSION})")
+        try:
+            model_cfg = ModelConfig.from_dict(config["model"])
+            control_cfg = ControlConfig.from_dict(config["control"]) if config.get("control") else None
+        except (KeyError, TypeError, ValueError) as e:
+            raise CheckpointError(f"{config_path}: bad model/control config: {e}") from None
+        try:
+            tensors = load_file(str(weights_path), device=map_location)
+        except Exception as e:  # safetensors raises its own error types
+            raise CheckpointError(f"{weights_path}: cannot read safetensors ({e})") from None
+        denoiser = MotionDenoiser(model_cfg)
+        _load_part(denoiser, tensors, "denoiser", weights_path)
+        controlnet = None
+        if control_cfg is not None:
+            controlnet = MotionControlNet(model_cfg, control_cfg, get_skeleton(model_cfg.skeleton).n_joints)
+            _load_part(controlnet, tensors, "controlnet", weights_path)
+        if "stats.mean" not in tensors or "stats.std" not in tensors:
+            raise CheckpointError(f"{weights_path}: missing the feature statistics (stats.mean/stats.std)")
+        mean, std = tensors["stats.mean"], tensors["stats.std"]
+        if mean.shape != (model_cfg.feature_dim,) or std.shape != (model_cfg.feature_dim,):
+            raise CheckpointError(f"{weights_path}: statistics have shape {tuple(mean.shape)}, expected ({model_cfg.feature_dim},)")
+        return cls(model_cfg, denoiser.eval(), mean, std, control_cfg, controlnet.eval() if controlnet else None, config.get("meta", {}))
+
+
+def _load_part(module: torch.nn.Module, tensors: dict[str, torch.Tensor], prefix: str, where: Path) -> None:
+    part = {k[len(prefix) + 1 :]: v for k, v in tensors.items() if k.startswith(prefix + ".")}
+    expected = module.state_dict()
+    missing = sorted(set(expected) - set(part))
+    unexpected = sorted(set(part) - set(expected))
+    wrong = sorted(k for k in set(part) & set(expected) if part[k].shape != expected[k].shape)
+    if missing or unexpected or wrong:
+        details = []
+        if missing:
+            details.append(f"missing {missing[:4]}{'...' if len(missing) > 4 else ''}")
+        if unexpected:
+            details.append(f"unexpected {unexpected[:4]}{'...' if len(unexpected) > 4 else ''}")
+        if wrong:
+            k = wrong[0]
+            details.append(f"shape of {k} is {tuple(part[k].shape)}, expected {tuple(expected[k].shape)}")
+        raise CheckpointError(f"{where}: the {prefix} weights are of another architecture ({'; '.join(details)})")
+    module.load_state_dict(part)

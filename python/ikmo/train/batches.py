@@ -1,0 +1,69 @@
+"""Deterministic batches: the batch of step ``s`` depends only on (seed, s, rank), so a
+resumed run sees exactly the batches the uninterrupted run would have seen, whatever the
+number of DataLoader workers."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from ikmo.data.dataset import MotionDataset
+
+
+@dataclass(frozen=True)
+class Sharding:
+    """This process's place among ``world`` processes."""
+
+    rank: int = 0
+    world: int = 1
+
+
+class StepBatches(Dataset):
+    """Item ``s`` is the (local) batch of training step ``s``: motions cropped as the field
+    does, one random caption each, normalised, zero-padded to the batch's longest."""
+
+    def __init__(self, ds: MotionDataset, batch_size: int, seed: int, sharding: Sharding, start: int, steps: int) -> None:
+        if batch_size % sharding.world:
+            raise ValueError(f"batch_size {batch_size} must be divisible by the {sharding.world} processes")
+        self.ds = ds
+        self.batch_size = batch_size
+        self.seed = seed
+        self.sharding = sharding
+        self.start = start
+        self.steps = steps
+
+    def __len__(self) -> int:
+        return max(0, self.steps - self.start)
+
+    def indices(self, step: int) -> np.ndarray:
+        """Dataset indices of the global batch of ``step`` (epoch-wise permutations)."""
+        n = len(self.ds)
+        per_epoch = max(1, n // self.batch_size)
+        epoch, pos = divmod(step, per_epoch)
+        order = np.random.default_rng([self.seed, epoch]).permutation(n)
+        if n < self.batch_size:
+            order = np.resize(order, self.batch_size)
+        return order[pos * self.batch_size : (pos + 1) * self.batch_size]
+
+    def __getitem__(self, i: int) -> dict:
+        step = self.start + i
+        mine = self.indices(step)[self.sharding.rank :: self.sharding.world]
+        items = []
+        for index in mine:
+            rng = np.random.default_rng([self.seed, step, int(index)])
+            raw = self.ds.raw_motion(int(index))
+            captions = self.ds.captions(int(index))
+            caption = captions[int(rng.integers(len(captions)))]
+            m = self.ds.crop_length(len(raw), rng)
+            begin = int(rng.integers(0, len(raw) - m + 1))
+            items.append((self.ds.normalise(raw[begin : begin + m]).astype(np.float32), caption))
+        t_max = max(len(m) for m, _ in items)
+        motion = torch.zeros(len(items), t_max, self.ds.mean.shape[0])
+        mask = torch.zeros(len(items), t_max, dtype=torch.bool)
+        for k, (m, _) in enumerate(items):
+            motion[k, : len(m)] = torch.from_numpy(m)
+            mask[k, : len(m)] = True
+        return {"step": step, "motion": motion, "mask": mask, "length": mask.sum(1), "caption": [c for _, c in items]}

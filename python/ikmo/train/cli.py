@@ -1,0 +1,76 @@
+"""``ikmo train base|control``: train from a YAML/TOML config and/or flags."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+train_app = typer.Typer(help="Train the base model (text → motion) or the Motion ControlNet.", no_args_is_help=True)
+
+_CONFIG = typer.Option(None, "--config", "-c", help="YAML/TOML/JSON file with TrainConfig fields.")
+
+
+def _run(task: str, config: Path | None, **flags) -> None:
+    from rich.console import Console
+
+    from ikmo.train import load_train_config, train
+
+    cfg = load_train_config(config, task=task, **flags)
+    result = train(cfg)
+    Console().print(f"[bold green]done[/]: {result.steps} steps, last loss {result.last_loss:.4f}; weights in {result.final}")
+
+
+@train_app.command("base")
+def base(
+    data: Path = typer.Option(None, "--data", help="HumanML3D-style dataset folder."),
+    out: Path = typer.Option(None, "--out", "-o", help="Run folder (checkpoints, log, plots); re-running resumes."),
+    config: Path | None = _CONFIG,
+    preset: str = typer.Option(None, help="Model size preset: cpu, paper or tiny."),
+    steps: int = typer.Option(None),
+    batch_size: int = typer.Option(None, "--batch-size"),
+    lr: float = typer.Option(None),
+    seed: int = typer.Option(None),
+    num_workers: int = typer.Option(None, "--num-workers"),
+    save_every: int = typer.Option(None, "--save-every"),
+    bf16: bool = typer.Option(None, "--bf16/--no-bf16", help="CPU bfloat16 autocast."),
+    device: str = typer.Option(None),
+) -> None:
+    """Train the text-to-motion denoiser."""
+    _run("base", config, data=_s(data), out=_s(out), preset=preset, steps=steps, batch_size=batch_size, lr=lr,
+         seed=seed, num_workers=num_workers, save_every=save_every, bf16=bf16, device=device)
+
+
+@train_app.command("control")
+def control(
+    data: Path = typer.Option(None, "--data", help="HumanML3D-style dataset folder."),
+    base: Path = typer.Option(None, "--base", help="Trained base checkpoint folder."),
+    out: Path = typer.Option(None, "--out", "-o", help="Run folder; re-running resumes."),
+    config: Path | None = _CONFIG,
+    mode: str = typer.Option(None, help="dual (IKMo) or single (OmniControl-style baseline)."),
+    rotation: float = typer.Option(None, help="Max random pose rotation in degrees (0: off)."),
+    steps: int = typer.Option(None),
+    batch_size: int = typer.Option(None, "--batch-size"),
+    lr: float = typer.Option(None),
+    seed: int = typer.Option(None),
+    num_workers: int = typer.Option(None, "--num-workers"),
+    save_every: int = typer.Option(None, "--save-every"),
+    bf16: bool = typer.Option(None, "--bf16/--no-bf16"),
+    device: str = typer.Option(None),
+) -> None:
+    """Train the Motion ControlNet and its encoders on a frozen base model."""
+    control_cfg = {}
+    if mode is not None:
+        control_cfg["mode"] = mode
+    if rotation is not None:
+        control_cfg["pose_rotation_deg"] = rotation
+    _run("control", config, data=_s(data), base=_s(base), out=_s(out), control=control_cfg or None, steps=steps,
+         batch_size=batch_size, lr=lr, seed=seed, num_workers=num_workers, save_every=save_every, bf16=bf16, device=device)
+
+
+def _s(p: Path | None) -> str | None:
+    return None if p is None else str(p)
+
+
+def register(app: typer.Typer) -> None:
+    app.add_typer(train_app, name="train")

@@ -1,0 +1,93 @@
+"""Training configuration: one dataclass, read from YAML/TOML and overridden by flags."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ikmo.errors import IkmoError
+
+
+class ConfigError(IkmoError, ValueError):
+    """A training config file or flag is wrong."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything a training run needs. ``task`` is ``"base"`` or ``"control"``."""
+
+    task: str = "base"
+    data: str = ""  # HumanML3D-style folder
+    out: str = "runs/base"
+    preset: str = "cpu"  # ModelConfig preset (base task)
+    model: dict[str, Any] = field(default_factory=dict)  # overrides of the preset
+    control: dict[str, Any] = field(default_factory=dict)  # ControlConfig fields (control task)
+    base: str = ""  # base checkpoint (control task)
+    steps: int = 20000
+    batch_size: int = 64
+    lr: float = 1e-4  # the paper trains 1e-5 for far longer on a GPU
+    weight_decay: float = 0.0
+    warmup: int = 500
+    grad_clip: float = 1.0
+    seed: int = 0
+    num_workers: int = 2
+    save_every: int = 1000
+    log_every: int = 50
+    bf16: bool = False  # CPU autocast to bfloat16 (AMX/AVX512-BF16 machines)
+    device: str = "auto"
+    threads: int = 0  # torch threads; 0 = torch's default
+
+    def __post_init__(self) -> None:
+        if self.task not in ("base", "control"):
+            raise ConfigError(f"task: expected 'base' or 'control', got {self.task!r}")
+        for name in ("steps", "batch_size", "save_every", "log_every"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name}: must be positive, got {getattr(self, name)}")
+        if self.lr <= 0:
+            raise ConfigError(f"lr: must be positive, got {self.lr}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    def with_overrides(self, **overrides: Any) -> TrainConfig:
+        known = {f.name for f in fields(self)}
+        unknown = set(overrides) - known
+        if unknown:
+            raise ConfigError(f"unknown training option(s): {sorted(unknown)}")
+        return replace(self, **{k: v for k, v in overrides.items() if v is not None})
+
+
+def load_train_config(path: str | Path | None, **overrides: Any) -> TrainConfig:
+    """Read a ``.yaml``/``.yml``/``.toml``/``.json`` config (if given), then apply flags."""
+    data: dict[str, Any] = {}
+    if path is not None:
+        p = Path(path)
+        if not p.is_file():
+            raise ConfigError(f"{p}: no such config file")
+        text = p.read_text()
+        try:
+            if p.suffix in (".yaml", ".yml"):
+                data = yaml.safe_load(text) or {}
+            elif p.suffix == ".toml":
+                data = tomllib.loads(text)
+            elif p.suffix == ".json":
+                data = json.loads(text)
+            else:
+                raise ConfigError(f"{p}: expected a .yaml, .toml or .json file")
+        except (yaml.YAMLError, tomllib.TOMLDecodeError, json.JSONDecodeError) as e:
+            raise ConfigError(f"{p}: cannot parse: {e}") from None
+        if not isinstance(data, dict):
+            raise ConfigError(f"{p}: expected a mapping at the top level")
+        known = {f.name for f in fields(TrainConfig)}
+        unknown = set(data) - known
+        if unknown:
+            raise ConfigError(f"{p}: unknown option(s) {sorted(unknown)}; known: {sorted(known)}")
+    try:
+        return TrainConfig(**data).with_overrides(**overrides)
+    except TypeError as e:
+        raise ConfigError(str(e)) from None

@@ -1,0 +1,279 @@
+"""The training loop shared by both tasks: deterministic batches, AdamW with warm-up,
+checkpoints with the optimizer state (resume gives the same weights as an uninterrupted
+run), a progress bar, a CSV (and TensorBoard, if installed) log and a loss plot at the end.
+Runs under ``torchrun`` with DistributedDataParallel (gloo on CPU, NCCL on GPU)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import time
+from contextlib import nullcontext
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch.nn.parallel import DistributedDataParallel
+from tqdm.auto import tqdm
+
+from ikmo import kin
+from ikmo.control import encoder_inputs, sample_training_controls
+from ikmo.data.dataset import MotionDataset
+from ikmo.diffusion import NoiseSchedule
+from ikmo.errors import CheckpointError
+from ikmo.model import PRESETS, ControlConfig, ModelConfig, MotionControlNet, MotionDenoiser
+from ikmo.model.checkpoint import Checkpoint
+from ikmo.text import load_text_encoder
+from ikmo.train.batches import Sharding, StepBatches
+from ikmo.train.config import ConfigError, TrainConfig
+from ikmo.train.state import has_state, load_optimizer_state, optimizer_to_files
+from ikmo.utils.atomic import atomic_path
+
+LAST = "last"
+FINAL = "final"
+
+
+@dataclass
+class RunResult:
+    """Where a run left its outputs."""
+
+    out: Path
+    final: Path
+    steps: int
+    last_loss: float
+
+
+def _setup_distributed(device: torch.device) -> Sharding:
+    if int(os.environ.get("WORLD_SIZE", "1")) <= 1:
+        return Sharding()
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    return Sharding(rank=dist.get_rank(), world=dist.get_world_size())
+
+
+def _device(name: str) -> torch.device:
+    if name == "auto":
+        if torch.cuda.is_available():
+            local = int(os.environ.get("LOCAL_RANK", "0"))
+            return torch.device("cuda", local)
+        return torch.device("cpu")
+    return torch.device(name)
+
+
+def _masked_mse(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    m = mask[..., None].to(pred.dtype)
+    return ((pred - target) ** 2 * m).sum() / (m.sum() * pred.shape[-1]).clamp(min=1)
+
+
+def _lr_at(cfg: TrainConfig, step: int) -> float:
+    return cfg.lr * min(1.0, (step + 1) / max(1, cfg.warmup))
+
+
+def _build(cfg: TrainConfig, ds: MotionDataset, text_dim: int):
+    """Model parts for the task: (trainable module, frozen base or None, model cfg, control cfg, stats)."""
+    skel = ds.skeleton
+    if cfg.task == "base":
+        if cfg.preset not in PRESETS:
+            raise ConfigError(f"preset: expected one of {sorted(PRESETS)}, got {cfg.preset!r}")
+        base_cfg = PRESETS[cfg.preset].to_dict()
+        base_cfg.update(cfg.model)
+        base_cfg.update(feature_dim=skel.feature_dim, skeleton=skel.name, text_dim=text_dim, max_frames=ds.max_frames)
+        model_cfg = ModelConfig.from_dict(base_cfg)
+        return MotionDenoiser(model_cfg), None, model_cfg, None, torch.from_numpy(ds.mean), torch.from_numpy(ds.std)
+    if not cfg.base:
+        raise ConfigError("the control task needs --base, a trained base checkpoint")
+    base_ckpt = Checkpoint.load(cfg.base)
+    model_cfg = base_ckpt.model_cfg
+    if model_cfg.feature_dim != skel.feature_dim:
+        raise CheckpointError(
+            f"{cfg.base}: the base model has {model_cfg.feature_dim}-dim features but {ds.root} has {skel.feature_dim}"
+        )
+    control_cfg = ControlConfig.from_dict(cfg.control)
+    base = base_ckpt.denoiser.eval()
+    for p in base.parameters():
+        p.requires_grad_(False)
+    net = MotionControlNet.from_denoiser(base, control_cfg, skel.n_joints)
+    return net, base, model_cfg, control_cfg, base_ckpt.mean, base_ckpt.std
+
+
+def train(cfg: TrainConfig, *, progress: bool = True) -> RunResult:
+    """Run (or resume) the training described by ``cfg``."""
+    device = _device(cfg.device)
+    sharding = _setup_distributed(device)
+    main = sharding.rank == 0
+    if cfg.threads > 0:
+        torch.set_num_threads(cfg.threads)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    ds = MotionDataset(cfg.data, "train", warn=main)
+    encoder = load_text_encoder("minilm")
+    torch.manual_seed(cfg.seed)  # initial weights
+    module, base, model_cfg, control_cfg, mean, std = _build(cfg, ds, encoder.dim)
+    if model_cfg.text_encoder != encoder.name:
+        raise ConfigError(f"the model uses the {model_cfg.text_encoder!r} text encoder; training supports 'minilm'")
+    captions = sorted({c for i in range(len(ds)) for c in ds.captions(i)})
+    table = dict(zip(captions, encoder.encode(captions), strict=True))
+    skel = ds.skeleton
+    mean_np, std_np = mean.numpy(), std.numpy()
+    renorm = not (np.allclose(mean_np, ds.mean) and np.allclose(std_np, ds.std))
+
+    module.to(device)
+    if base is not None:
+        base.to(device)
+    trainable = [p for p in module.parameters() if p.requires_grad]
+    optimizer = torch.optim.AdamW(trainable, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    start = 0
+    last_dir = out / LAST
+    if has_state(last_dir):
+        resumed = Checkpoint.load(last_dir)
+        target = resumed.controlnet if cfg.task == "control" else resumed.denoiser
+        if target is None:
+            raise CheckpointError(f"{last_dir}: cannot resume a {cfg.task} run from a {resumed.kind} checkpoint")
+        module.load_state_dict(target.state_dict())
+        start, _ = load_optimizer_state(last_dir, optimizer)
+        if main:
+            print(f"resuming {out} from step {start}")
+    wrapped = DistributedDataParallel(module) if sharding.world > 1 else module
+
+    schedule = NoiseSchedule.named(model_cfg.noise_schedule, model_cfg.diffusion_steps)
+    batches = StepBatches(ds, cfg.batch_size, cfg.seed, sharding, start, cfg.steps)
+    loader = torch.utils.data.DataLoader(
+        batches, batch_size=None, shuffle=False, num_workers=cfg.num_workers, persistent_workers=False
+    )
+    log_path = out / "log.csv"
+    log_rows: list[dict] = []
+    if main and log_path.exists() and start > 0:
+        with log_path.open() as f:
+            log_rows = [r for r in csv.DictReader(f) if int(r["step"]) < start]
+    tb = None
+    if main:
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+
+            tb = SummaryWriter(str(out / "tensorboard"))
+        except ImportError:
+            tb = None
+    autocast = torch.autocast("cpu", dtype=torch.bfloat16) if cfg.bf16 and device.type == "cpu" else nullcontext()
+    bar = tqdm(total=cfg.steps, initial=start, desc=f"train {cfg.task}", disable=not (progress and main), dynamic_ncols=True)
+    module.train()
+    running, last_loss, t0 = 0.0, float("nan"), time.time()
+
+    def save(step: int, folder: Path) -> None:
+        ckpt = Checkpoint(
+            model_cfg,
+            base if base is not None else module,
+            mean,
+            std,
+            control_cfg,
+            module if cfg.task == "control" else None,
+            meta={"task": cfg.task, "step": step, "data": str(cfg.data), "train": cfg.to_dict(), "base": cfg.base},
+        )
+        ckpt.save(folder, extra=optimizer_to_files(optimizer, step, cfg.to_dict()))
+
+    step = start
+    for batch in loader:
+        step = int(batch["step"])
+        torch.manual_seed(cfg.seed * 7919 + step * 13 + sharding.rank)  # dropout
+        gen = torch.Generator().manual_seed(cfg.seed * 1_000_003 + step * 101 + sharding.rank)
+        x0 = batch["motion"]
+        if renorm:
+            x0 = (x0 * torch.from_numpy(ds.std) + torch.from_numpy(ds.mean) - mean) / std
+        mask = batch["mask"]
+        b = x0.shape[0]
+        t = torch.randint(0, schedule.steps, (b,), generator=gen)
+        noise = torch.randn(x0.shape, generator=gen)
+        x_t = schedule.add_noise(x0, noise, t) * mask[..., None]
+        keep = torch.rand(b, generator=gen) >= model_cfg.text_drop_prob
+        text = torch.stack([table[c] for c in batch["caption"]])
+        x0, x_t, t, keep, text, mask_d = (v.to(device) for v in (x0, x_t, t, keep, text, mask))
+        for group in optimizer.param_groups:
+            group["lr"] = _lr_at(cfg, step)
+        with autocast:
+            if cfg.task == "base":
+                pred = wrapped(x_t, t, text, mask_d, text_keep=keep)
+            else:
+                raw = (batch["motion"] * torch.from_numpy(ds.std) + torch.from_numpy(ds.mean)).numpy()
+                joints = torch.from_numpy(kin.recover_joints(raw, n_joints=skel.n_joints))
+                controls = sample_training_controls(joints, batch["length"], control_cfg, gen)
+                inputs = {k: v.to(device) for k, v in encoder_inputs(controls, skel, control_cfg).items()}
+                residuals = wrapped(x_t, t, text, mask_d, inputs, text_keep=keep)
+                pred = base(x_t, t, text, mask_d, text_keep=keep, residuals=residuals)
+            loss = _masked_mse(pred.float(), x0, mask_d)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if cfg.grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_(trainable, cfg.grad_clip)
+        optimizer.step()
+        last_loss = float(loss.detach())
+        running += last_loss
+        done = step + 1
+        if main:
+            bar.update(1)
+            bar.set_postfix(loss=f"{last_loss:.4f}")
+            if done % cfg.log_every == 0 or done == cfg.steps:
+                n = (done % cfg.log_every) or cfg.log_every
+                row = {"step": done, "loss": running / n, "lr": _lr_at(cfg, step), "seconds": round(time.time() - t0, 2)}
+                log_rows.append(row)
+                running = 0.0
+                if tb is not None:
+                    tb.add_scalar("loss", row["loss"], done)
+                _write_csv(log_path, log_rows)
+            if done % cfg.save_every == 0 or done == cfg.steps:
+                save(done, last_dir)
+    bar.close()
+    final = out / FINAL
+    if main:
+        Checkpoint.load(last_dir).save(final)  # the weights alone, without the optimizer state
+        (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
+        _plot_loss(log_rows, out / "loss.png", cfg.task)
+        if tb is not None:
+            tb.close()
+    if sharding.world > 1:
+        _check_in_sync(module, sharding)
+    return RunResult(out=out, final=final, steps=cfg.steps, last_loss=last_loss)
+
+
+def _check_in_sync(module: torch.nn.Module, sharding: Sharding) -> None:
+    """All ranks must end with the same weights (DDP keeps them in lockstep); fail loudly if not."""
+    checksum = torch.stack([p.detach().double().sum() for p in module.parameters()]).sum().view(1)
+    gathered = [torch.zeros_like(checksum) for _ in range(sharding.world)]
+    dist.all_gather(gathered, checksum)
+    if any(not torch.equal(g, gathered[0]) for g in gathered):
+        raise RuntimeError(f"distributed ranks ended with different weights: {[float(g) for g in gathered]}")
+    if sharding.rank == 0:
+        print(f"all {sharding.world} ranks in sync (weight checksum {float(checksum):.6f})")
+    dist.barrier()
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    with atomic_path(path) as tmp, tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=["step", "loss", "lr", "seconds"])
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def _plot_loss(rows: list[dict], path: Path, task: str) -> None:
+    if not rows:
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = [int(r["step"]) for r in rows]
+    losses = [float(r["loss"]) for r in rows]
+    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=120)
+    ax.plot(steps, losses, color="#5b3fa0")
+    ax.set_xlabel("step")
+    ax.set_ylabel("masked MSE on x0")
+    ax.set_yscale("log")
+    ax.set_title(f"ikmo {task} training")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)

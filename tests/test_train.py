@@ -1,0 +1,101 @@
+"""Training: runs, checkpoints, identical results after resuming, DDP with two processes."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from ikmo.errors import CheckpointError
+from ikmo.model.checkpoint import Checkpoint
+from ikmo.train import load_train_config, train
+from ikmo.train.config import ConfigError
+from tests.model_fixtures import make_dataset
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory) -> Path:
+    return make_dataset(tmp_path_factory.mktemp("ds"), n=16, frames=48)
+
+
+def _cfg(data: Path, out: Path, **kw):
+    base = dict(task="base", data=str(data), out=str(out), preset="tiny", steps=8, batch_size=4, num_workers=0, save_every=4, log_every=2, warmup=2)
+    base.update(kw)
+    return load_train_config(None, **base)
+
+
+def _weights(path: Path) -> dict[str, torch.Tensor]:
+    ckpt = Checkpoint.load(path)
+    out = {f"d.{k}": v for k, v in ckpt.denoiser.state_dict().items()}
+    if ckpt.controlnet is not None:
+        out.update({f"c.{k}": v for k, v in ckpt.controlnet.state_dict().items()})
+    return out
+
+
+def test_base_training_writes_checkpoint_log_and_plot(dataset, tmp_path) -> None:
+    result = train(_cfg(dataset, tmp_path / "run"), progress=False)
+    assert (result.final / "model.safetensors").is_file()
+    assert (tmp_path / "run" / "log.csv").read_text().count("\n") == 1 + 4
+    assert (tmp_path / "run" / "loss.png").stat().st_size > 1000
+    assert Checkpoint.load(result.final).kind == "base"
+
+
+def test_resume_gives_identical_weights(dataset, tmp_path) -> None:
+    straight = train(_cfg(dataset, tmp_path / "a", steps=8, num_workers=2), progress=False)
+    train(_cfg(dataset, tmp_path / "b", steps=4), progress=False)  # "interrupted" after 4 steps
+    resumed = train(_cfg(dataset, tmp_path / "b", steps=8), progress=False)
+    a, b = _weights(straight.final), _weights(resumed.final)
+    assert a.keys() == b.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_control_training_on_a_base(dataset, tmp_path) -> None:
+    base = train(_cfg(dataset, tmp_path / "base"), progress=False)
+    ctrl = train(_cfg(dataset, tmp_path / "ctrl", task="control", base=str(base.final), steps=4), progress=False)
+    ckpt = Checkpoint.load(ctrl.final)
+    assert ckpt.kind == "ikmo"
+    # The frozen base is stored unchanged next to the trained ControlNet.
+    before = Checkpoint.load(base.final).denoiser.state_dict()
+    assert all(torch.equal(before[k], v) for k, v in ckpt.denoiser.state_dict().items())
+    # ... and the ControlNet learned something (its zero layers moved).
+    assert any(p.abs().sum() > 0 for p in ckpt.controlnet.zero_out.parameters())
+
+
+def test_control_task_without_a_base_is_an_error(dataset, tmp_path) -> None:
+    with pytest.raises(ConfigError, match="--base"):
+        train(_cfg(dataset, tmp_path / "x", task="control"), progress=False)
+    with pytest.raises(CheckpointError, match="no such checkpoint"):
+        train(_cfg(dataset, tmp_path / "x", task="control", base=str(tmp_path / "missing")), progress=False)
+
+
+def test_config_files_and_bad_options(tmp_path) -> None:
+    f = tmp_path / "c.yaml"
+    f.write_text("task: base\nsteps: 5\nbatch_size: 2\n")
+    assert load_train_config(f, lr=3e-4).lr == 3e-4
+    f.write_text("stepz: 5\n")
+    with pytest.raises(ConfigError, match="stepz"):
+        load_train_config(f)
+    t = tmp_path / "c.toml"
+    t.write_text('task = "control"\nbase = "x"\n')
+    assert load_train_config(t).task == "control"
+    with pytest.raises(ConfigError, match="task"):
+        load_train_config(None, task="finetune")
+
+
+@pytest.mark.slow
+def test_ddp_with_two_cpu_processes(dataset, tmp_path) -> None:
+    out = tmp_path / "ddp"
+    cmd = [
+        sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29517",
+        "-m", "ikmo.cli", "train", "base", "--data", str(dataset), "--out", str(out), "--preset", "tiny",
+        "--steps", "4", "--batch-size", "8", "--num-workers", "0", "--device", "cpu", "--save-every", "2",
+    ]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "all 2 ranks in sync" in proc.stdout
+    assert Checkpoint.load(out / "final").kind == "base"
