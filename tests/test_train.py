@@ -99,3 +99,39 @@ def test_ddp_with_two_cpu_processes(dataset, tmp_path) -> None:
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "all 2 ranks in sync" in proc.stdout
     assert Checkpoint.load(out / "final").kind == "base"
+
+
+def test_checkpoint_variants_share_the_base(dataset, tmp_path) -> None:
+    base = train(_cfg(dataset, tmp_path / "base"), progress=False)
+    dual = train(_cfg(dataset, tmp_path / "dual", task="control", base=str(base.final), steps=2), progress=False)
+    single = train(
+        _cfg(dataset, tmp_path / "single", task="control", base=str(base.final), steps=2, control={"mode": "single"}),
+        progress=False,
+    )
+    main = Checkpoint.load(dual.final)
+    main.add_variant(dual.final, "single", Checkpoint.load(single.final))
+    assert Checkpoint.variants(dual.final) == ["single"]
+    loaded = Checkpoint.load(dual.final, variant="single")
+    assert loaded.control_cfg.mode == "single"
+    assert all(torch.equal(a, b) for a, b in zip(loaded.controlnet.state_dict().values(), Checkpoint.load(single.final).controlnet.state_dict().values(), strict=True))
+    with pytest.raises(CheckpointError, match="no variant 'nope'"):
+        Checkpoint.load(dual.final, variant="nope")
+    other_base = train(_cfg(dataset, tmp_path / "base2", seed=5), progress=False)
+    foreign = train(_cfg(dataset, tmp_path / "foreign", task="control", base=str(other_base.final), steps=2), progress=False)
+    with pytest.raises(CheckpointError, match="another base"):
+        main.add_variant(dual.final, "foreign", Checkpoint.load(foreign.final))
+
+
+def test_checkpoint_errors(dataset, tmp_path) -> None:
+    base = train(_cfg(dataset, tmp_path / "base"), progress=False)
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(CheckpointError, match=r"missing config\.json"):
+        Checkpoint.load(tmp_path / "empty")
+    import json
+
+    cfg_path = base.final / "config.json"
+    cfg = json.loads(cfg_path.read_text())
+    cfg["model"]["latent_dim"] = 64
+    cfg_path.write_text(json.dumps(cfg))
+    with pytest.raises(CheckpointError, match="another architecture"):
+        Checkpoint.load(base.final)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+import numpy as np
 import torch
 
 from ikmo import kinematics
@@ -34,6 +35,7 @@ class GuidanceConfig:
     late_iters: int = 500
     late_t: int = 10
     scale_with_stride: bool = True
+    anneal_late: bool = True  # in late steps, shrink the step linearly to zero so the iterates settle
     objective: str = "ikmo"  # "ikmo" (L_traj + L_pose with Align) or "joints" (OmniControl)
     backend: str = "auto"  # "auto", "rust" or "torch"
 
@@ -87,15 +89,68 @@ class MotionOptimization:
         self.last_losses = (loss, torch.zeros_like(loss))
         return grad * self._scale
 
+    def _use_rust(self, x: torch.Tensor) -> bool:
+        if self.cfg.backend == "torch":
+            return False
+        from ikmo.kin import backend
+
+        return x.device.type == "cpu" and backend() == "rust"
+
+    def _rust_loop(self, mu: torch.Tensor, step: torch.Tensor, iters: int, anneal: bool = False) -> torch.Tensor:
+        """The inner loop on numpy arrays with the raw kernel: controls converted once, no
+        per-iteration validation or tensor round trips (thousands of iterations per sample)."""
+        from ikmo import _kin
+
+        if not hasattr(self, "_np"):
+            c = self.controls
+            self._np = {
+                "mean": np.ascontiguousarray(self.mean.cpu().numpy(), dtype=np.float32),
+                "std": np.ascontiguousarray(self.std.cpu().numpy(), dtype=np.float32),
+                "traj": np.ascontiguousarray(c.traj.cpu().numpy(), dtype=np.float32),
+                "traj_mask": c.traj_mask.cpu().numpy().astype(bool),
+                "poses": np.ascontiguousarray(c.poses.cpu().numpy(), dtype=np.float32),
+                "pose_mask": c.pose_mask.cpu().numpy().astype(bool),
+            }
+            if self.cfg.objective == "joints":
+                self._np["hint"] = np.ascontiguousarray(self._hint.cpu().numpy(), dtype=np.float32)
+                self._np["mask"] = self._mask.cpu().numpy().astype(bool)
+                self._np["scale"] = self._scale.cpu().numpy().astype(np.float32)
+        a = self._np
+        x = np.ascontiguousarray(mu.cpu().numpy(), dtype=np.float32)
+        k = step.cpu().numpy().astype(np.float32)
+        name = self.skeleton.name
+        l_traj = l_pose = None
+        for i in range(iters):
+            ki = k * (1.0 - i / iters) if anneal else k
+            if self.cfg.objective == "ikmo":
+                l_traj, l_pose, _alpha, grad = _kin.guidance_loss_grad(
+                    x, a["mean"], a["std"], a["traj"], a["traj_mask"], a["poses"], a["pose_mask"], name
+                )
+            else:
+                l_traj, grad = _kin.joint_loss_grad(x, a["mean"], a["std"], a["hint"], a["mask"], name)
+                grad *= a["scale"]
+                l_pose = np.zeros_like(l_traj)
+            x -= ki * grad
+        if l_traj is not None:
+            self.last_losses = (torch.from_numpy(l_traj), torch.from_numpy(l_pose))
+        return torch.from_numpy(x).to(mu.device, mu.dtype)
+
     @torch.no_grad()
     def __call__(self, mu: torch.Tensor, variance: torch.Tensor, t: int, stride: int = 1) -> torch.Tensor:
         """The guided posterior mean."""
-        if self.cfg.tau == 0:
+        iters = self.iterations(t, stride)
+        if self.cfg.tau == 0 or iters == 0:
             return mu
         step = self.cfg.tau * variance.clamp(min=self.cfg.min_variance).view(-1, 1, 1).to(mu.dtype)
+        # The norm losses have unit-length gradients that never shrink near the target, so a
+        # fixed step keeps circling it; annealing the late steps' step size lets them settle.
+        anneal = self.cfg.anneal_late and t < self.cfg.late_t
+        if self._use_rust(mu):
+            return self._rust_loop(mu, step, iters, anneal)
         x = mu
-        for _ in range(self.iterations(t, stride)):
-            x = x - step * self.gradient(x).to(mu.dtype)
+        for i in range(iters):
+            factor = 1.0 - i / iters if anneal else 1.0
+            x = x - factor * step * self.gradient(x).to(mu.dtype)
         return x
 
 

@@ -5,6 +5,11 @@ what the weights were trained on; ``model.safetensors`` holds ``denoiser.*``, op
 ``controlnet.*``, and the feature statistics ``stats.mean``/``stats.std`` the model was
 trained with. Saving goes through a temporary folder, so an interrupted save never leaves
 a half-written checkpoint.
+
+A checkpoint may carry *variants*: other ControlNets trained on the same frozen base (the
+single-mechanism baseline, a model trained without pose rotations), each in
+``variants/<name>/`` with its own ``config.json`` and ``model.safetensors`` (``controlnet.*``
+only), so ablations share one base and one folder.
 """
 
 from __future__ import annotations
@@ -83,11 +88,40 @@ class Checkpoint:
         shutil.rmtree(old, ignore_errors=True)
         return path
 
+    def add_variant(self, folder: str | Path, name: str, other: Checkpoint) -> Path:
+        """Store ``other``'s ControlNet as variant ``name`` of the checkpoint at ``folder``
+        (both must share this base)."""
+        if other.controlnet is None or other.control_cfg is None:
+            raise CheckpointError(f"variant {name!r}: the checkpoint has no ControlNet")
+        mine, theirs = self.denoiser.state_dict(), other.denoiser.state_dict()
+        if mine.keys() != theirs.keys() or any(not torch.equal(mine[k], theirs[k]) for k in mine):
+            raise CheckpointError(f"variant {name!r}: it was trained on another base model")
+        target = Path(folder) / "variants" / name
+        tmp = target.with_name(f".{name}.partial")
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+        tensors = {f"controlnet.{k}": v.detach().contiguous() for k, v in other.controlnet.state_dict().items()}
+        save_file(tensors, str(tmp / WEIGHTS), metadata={"format": FORMAT})
+        config = {"format": FORMAT, "version": VERSION, "kind": "variant", "control": other.control_cfg.to_dict(), "meta": other.meta}
+        (tmp / CONFIG).write_text(json.dumps(config, indent=2))
+        shutil.rmtree(target, ignore_errors=True)
+        os.replace(tmp, target)
+        return target
+
+    @staticmethod
+    def variants(path: str | Path) -> list[str]:
+        """Names of the variants stored with the checkpoint at ``path``."""
+        folder = Path(path) / "variants"
+        return sorted(p.name for p in folder.iterdir() if (p / CONFIG).is_file()) if folder.is_dir() else []
+
     @classmethod
-    def load(cls, path: str | Path, *, map_location: str = "cpu") -> Checkpoint:
-        """Read a checkpoint folder (or the ``model.safetensors`` inside one)."""
+    def load(cls, path: str | Path, *, variant: str | None = None, map_location: str = "cpu") -> Checkpoint:
+        """Read a checkpoint folder (or the ``model.safetensors`` inside one); ``variant``
+        swaps in one of its stored ControlNet variants."""
         path = Path(path)
         folder = path.parent if path.suffix == ".safetensors" else path
+        if variant is not None:
+            return cls._load_variant(folder, variant, map_location)
         config_path, weights_path = folder / CONFIG, folder / WEIGHTS
         if not folder.exists():
             raise CheckpointError(f"{folder}: no such checkpoint")
@@ -123,6 +157,24 @@ class Checkpoint:
         if mean.shape != (model_cfg.feature_dim,) or std.shape != (model_cfg.feature_dim,):
             raise CheckpointError(f"{weights_path}: statistics have shape {tuple(mean.shape)}, expected ({model_cfg.feature_dim},)")
         return cls(model_cfg, denoiser.eval(), mean, std, control_cfg, controlnet.eval() if controlnet else None, config.get("meta", {}))
+
+
+    @classmethod
+    def _load_variant(cls, folder: Path, variant: str, map_location: str) -> Checkpoint:
+        base = cls.load(folder, map_location=map_location)
+        vdir = folder / "variants" / variant
+        if not (vdir / CONFIG).is_file() or not (vdir / WEIGHTS).is_file():
+            known = cls.variants(folder)
+            raise CheckpointError(f"{folder}: no variant {variant!r} (it has: {', '.join(known) or 'none'})")
+        config = json.loads((vdir / CONFIG).read_text())
+        try:
+            control_cfg = ControlConfig.from_dict(config["control"])
+        except (KeyError, TypeError, ValueError) as e:
+            raise CheckpointError(f"{vdir / CONFIG}: bad control config: {e}") from None
+        net = MotionControlNet(base.model_cfg, control_cfg, base.skeleton.n_joints)
+        _load_part(net, load_file(str(vdir / WEIGHTS), device=map_location), "controlnet", vdir / WEIGHTS)
+        meta = {**base.meta, "variant": variant, "variant_meta": config.get("meta", {})}
+        return cls(base.model_cfg, base.denoiser, base.mean, base.std, control_cfg, net.eval(), meta)
 
 
 def _load_part(module: torch.nn.Module, tensors: dict[str, torch.Tensor], prefix: str, where: Path) -> None:

@@ -38,15 +38,33 @@ class StepBatches(Dataset):
     def __len__(self) -> int:
         return max(0, self.steps - self.start)
 
+    def _epoch(self, epoch: int) -> np.ndarray:
+        """The batches ``[n_batches, batch_size]`` of one epoch: a random permutation cut into
+        pools of 16 batches, each pool sorted by length (so batches pad little), batch order
+        shuffled again. Depends only on (seed, epoch)."""
+        if getattr(self, "_cached", (None,))[0] == epoch:
+            return self._cached[1]
+        rng = np.random.default_rng([self.seed, epoch])
+        n, bs = len(self.ds), self.batch_size
+        order = rng.permutation(n)
+        if n < bs:
+            order = np.resize(order, bs)
+        usable = len(order) // bs * bs
+        order = order[:usable]
+        lengths = self.ds.lengths[order]
+        pool = 16 * bs
+        for start in range(0, usable, pool):
+            chunk = slice(start, min(start + pool, usable))
+            order[chunk] = order[chunk][np.argsort(lengths[chunk], kind="stable")]
+        batches = order.reshape(-1, bs)[rng.permutation(usable // bs)]
+        self._cached = (epoch, batches)
+        return batches
+
     def indices(self, step: int) -> np.ndarray:
-        """Dataset indices of the global batch of ``step`` (epoch-wise permutations)."""
-        n = len(self.ds)
-        per_epoch = max(1, n // self.batch_size)
+        """Dataset indices of the global batch of ``step``."""
+        per_epoch = max(1, len(self.ds) // self.batch_size)
         epoch, pos = divmod(step, per_epoch)
-        order = np.random.default_rng([self.seed, epoch]).permutation(n)
-        if n < self.batch_size:
-            order = np.resize(order, self.batch_size)
-        return order[pos * self.batch_size : (pos + 1) * self.batch_size]
+        return self._epoch(epoch)[pos]
 
     def __getitem__(self, i: int) -> dict:
         step = self.start + i

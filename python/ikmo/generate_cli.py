@@ -1,0 +1,62 @@
+"""``ikmo generate``: the main job — text, a trajectory and keyframes in, motion files out."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def generate(
+    text: str = typer.Option(None, "--text", "-t", help="What the person does, in words."),
+    trajectory: str = typer.Option(None, "--trajectory", help="Inline pelvis path, e.g. circle:radius=2 or 'line:length=3;hold'."),
+    keyframe: list[str] = typer.Option([], "--keyframe", "-k", help="POSE_OR_IMAGE@FRAME (image, .npy/.json pose, or pose:NAME); repeatable."),
+    spec: Path = typer.Option(None, "--spec", help="A MotionSpec JSON file (from `ikmo plan`)."),
+    length: int = typer.Option(None, "--length", help="Frames at 20 fps (default: from the path, else 196)."),
+    out: Path = typer.Option(Path("motion.npz"), "--out", "-o", help="Output .npz (numbered when --num-samples > 1)."),
+    bvh: Path = typer.Option(None, "--bvh", help="Also write a BVH file."),
+    glb: Path = typer.Option(None, "--glb", help="Also write a glTF binary (GLB)."),
+    png: Path = typer.Option(None, "--png", help="Also render the paper-style figure."),
+    model: Path = typer.Option(None, "--model", "-m", help="Checkpoint folder (default: the shipped model)."),
+    variant: str = typer.Option(None, "--variant", help="A ControlNet variant stored with the checkpoint."),
+    samples: int = typer.Option(1, "--num-samples", "-n", min=1, max=64, help="Motions to sample (seeds seed, seed+1, ...)."),
+    seed: int = typer.Option(0, "--seed"),
+    steps: int = typer.Option(100, "--steps", help="Sampler steps (respaced); 1000 = full DDPM."),
+    guidance_scale: float = typer.Option(2.5, "--guidance-scale", help="Classifier-free guidance on the text."),
+    tau: float = typer.Option(None, "--tau", help="Motion Optimization strength (default 20)."),
+    controlnet: bool = typer.Option(True, "--controlnet/--no-controlnet", help="Use the Motion ControlNet."),
+    optimization: bool = typer.Option(True, "--optimization/--no-optimization", help="Use Motion Optimization."),
+    threads: int = typer.Option(0, "--threads", help="CPU threads (0: default)."),
+    quiet: bool = typer.Option(False, "--quiet", "-q"),
+) -> None:
+    """Generate motion with the shipped default model (or --model) from text, a path and keyframes."""
+    from rich.console import Console
+
+    from ikmo.errors import IkmoError
+    from ikmo.generate import build_spec, generate_motions, load_pipeline, options_from_flags, set_threads, write_outputs
+
+    console = Console(stderr=True, soft_wrap=True)
+    try:
+        set_threads(threads)
+        motion_spec = build_spec(text, spec_path=spec, trajectory=trajectory, keyframes=keyframe, length=length)
+        if not quiet:
+            for w in motion_spec.warnings():
+                console.print(f"[yellow]note:[/] {w}")
+        pipeline = load_pipeline(model, variant)
+        objective = "joints" if pipeline.ckpt.control_cfg is not None and pipeline.ckpt.control_cfg.mode == "single" else "ikmo"
+        options = options_from_flags(
+            steps=steps, guidance_scale=guidance_scale, seed=seed, controlnet=controlnet, optimization=optimization,
+            tau=tau, objective=objective, progress=not quiet,
+        )
+        motions = generate_motions(motion_spec, pipeline, samples=samples, options=options)
+        written = write_outputs(motions, out, bvh=bvh, glb=glb, png=png)
+    except (IkmoError, ValueError, FileNotFoundError) as e:
+        console.print(f"[bold red]error:[/] {e}")
+        raise typer.Exit(2) from None
+    if not quiet:
+        secs = motions[0].meta["seconds_per_motion"]
+        console.print(f"[green]wrote[/] {', '.join(str(p) for p in written)}  ({secs:.1f} s per motion)")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("generate")(generate)
