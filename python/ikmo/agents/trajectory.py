@@ -460,7 +460,7 @@ def apply_keyframe_heights(
         if not (0 <= frame < len(out)) or not mask[frame]:
             continue
         delta = abs(h - out[frame, 1])
-        half = max(int(round((0.5 + delta) * fps)), 1)
+        half = max(round((0.5 + min(delta, 1.0)) * fps), 1)  # at most 1.5 s either side
         w = np.clip(1 - np.abs(t - frame) / half, 0, 1)
         w = 0.5 - 0.5 * np.cos(np.pi * w)
         out[:, 1] += w * (h - out[:, 1])
