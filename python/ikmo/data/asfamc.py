@@ -77,6 +77,7 @@ def parse_asf(text: str, source: str | os.PathLike[str] = "<string>") -> AsfSkel
     bones: dict[str, Bone] = {}
     children: dict[str, list[str]] = {}
     parent: dict[str, str] = {}
+    parent_line: dict[str, int] = {}
     root_order: tuple[str, ...] = ("tx", "ty", "tz", "rx", "ry", "rz")
     root_axis = "XYZ"
     root_orientation = np.zeros(3)
@@ -173,6 +174,7 @@ def parse_asf(text: str, source: str | os.PathLike[str] = "<string>") -> AsfSkel
                 if words[0] != "root" and words[0] not in bones:
                     raise DataError(f"{src}:{i}: hierarchy names bone {words[0]!r}, which ':bonedata' does not define")
                 parent[child] = words[0]
+                parent_line[child] = i
                 children.setdefault(words[0], []).append(child)
     if current is not None:
         raise DataError(f"{src}:{len(lines)}: file ends inside bone {current.get('name', '?')!r} (truncated?)")
@@ -182,7 +184,7 @@ def parse_asf(text: str, source: str | os.PathLike[str] = "<string>") -> AsfSkel
     for name in bones:
         if name not in parent:
             raise DataError(f"{src}:{bones[name].line}: bone {name!r} is not attached in ':hierarchy'")
-    _check_acyclic(parent, src)
+    _check_acyclic(parent, parent_line, src)
     skel = AsfSkeleton(
         source=src,
         bones=bones,
@@ -198,17 +200,17 @@ def parse_asf(text: str, source: str | os.PathLike[str] = "<string>") -> AsfSkel
     return skel
 
 
-def _check_acyclic(parent: dict[str, str], src: Path) -> None:
+def _check_acyclic(parent: dict[str, str], line: dict[str, int], src: Path) -> None:
     for start in parent:
         seen = {start}
         node = start
         while node in parent:
             node = parent[node]
             if node in seen:
-                raise DataError(f"{src}: ':hierarchy' has a cycle through bone {node!r}")
+                raise DataError(f"{src}:{line[node]}: ':hierarchy' has a cycle through bone {node!r}")
             seen.add(node)
         if node != "root":
-            raise DataError(f"{src}: bone {start!r} does not lead back to 'root' in ':hierarchy'")
+            raise DataError(f"{src}:{line[start]}: bone {start!r} does not lead back to 'root' in ':hierarchy'")
 
 
 def _make_bone(fields: dict[str, object], src: Path, line: int) -> Bone:
@@ -260,9 +262,12 @@ def find_asf(amc: Path) -> Path:
     if found:
         raise DataError(
             f"{amc}: AMC motion needs its ASF skeleton; {len(found)} .asf files sit beside it and none is "
-            f"named {looked[0].name} (pass the skeleton explicitly)"
+            f"named {looked[0].name} (pass the skeleton explicitly: --asf FILE)"
         )
-    raise DataError(f"{amc}: AMC motion without its ASF skeleton (looked for {looked[0].name} and any *.asf in {folder})")
+    raise DataError(
+        f"{amc}: AMC motion without its ASF skeleton (looked for {looked[0].name} and any *.asf in {folder}; "
+        "pass one with --asf FILE)"
+    )
 
 
 def parse_amc(text: str, skeleton: AsfSkeleton, source: str | os.PathLike[str] = "<string>") -> MocapClip:

@@ -119,17 +119,9 @@ class MocapClip:
 
 def snap_fps(fps: float) -> float:
     """``1 / 0.0333333`` is 30 fps: headers store a rounded frame time, so snap to a whole
-    (or half) rate within 1e-4."""
+    (or half) rate within 0.05 %."""
     for step in (1.0, 0.5):
         near = round(fps / step) * step
-        if near > 0 and abs(fps - near) <= 1e-4 * near:
+        if near > 0 and abs(fps - near) <= 5e-4 * near:
             return float(near)
     return float(fps)
-
-
-def check_finite(values: np.ndarray, source: Path, first_line: int, what: str = "frame") -> None:
-    """Raise naming the first line (frame) that holds NaN or infinity."""
-    bad = ~np.isfinite(values)
-    if bad.any():
-        row = int(np.argwhere(bad.reshape(values.shape[0], -1).any(axis=1))[0, 0])
-        raise DataError(f"{source}:{first_line + row}: {what} {row} holds a non-finite value (NaN or inf)")

@@ -1,0 +1,1 @@
+"""Helpers for the data tests (synthetic motion files and dataset folders)."""
