@@ -26,6 +26,8 @@ AREAS: list[str] = [
     "ikmo.data.cli",
     "ikmo.agents.cli",
     "ikmo.export.cli",
+    "ikmo.eval.cli",
+    "ikmo.viewer",
 ]
 
 for _module in AREAS:

@@ -392,6 +392,9 @@ fn check_stats(
     Ok(())
 }
 
+/// Per-sequence loss terms `(first, second, weight)` of a loss front-end.
+type Terms = (f32, f32, f32);
+
 /// Runs `loss` on every sequence in parallel and back-propagates its joint gradient to `z`.
 fn batched<F>(
     z: ArrayView3<f32>,
@@ -399,9 +402,9 @@ fn batched<F>(
     std: ArrayView1<f32>,
     skel: &Skeleton,
     loss: F,
-) -> Result<(Vec<(f32, f32, f32)>, Array3<f32>)>
+) -> Result<(Vec<Terms>, Array3<f32>)>
 where
-    F: Fn(usize, &Forward, &mut [[f32; 3]]) -> (f32, f32, f32) + Sync,
+    F: Fn(usize, &Forward, &mut [[f32; 3]]) -> Terms + Sync,
 {
     let (batch, frames, dim) = z.dim();
     let used = skel.layout().position_dims();

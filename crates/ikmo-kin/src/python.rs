@@ -90,7 +90,7 @@ fn features_from_joints<'py>(
     skeleton_name: &str,
     target_offsets: Option<PyReadonlyArray2<'py, f64>>,
     contact_threshold: Option<f64>,
-) -> PyResult<(Bound<'py, PyArray3<f64>>, Bound<'py, PyArray4<f64>>)> {
+) -> PyResult<FeaturesAndJoints<'py>> {
     let skel = skeleton(skeleton_name)?;
     let mut opts = ProcessOptions::for_skeleton(skel);
     if let Some(t) = target_offsets {
@@ -188,6 +188,9 @@ fn pose_dist<'py>(
     Ok(out.into_pyarray(py))
 }
 
+type FeaturesAndJoints<'py> = (Bound<'py, PyArray3<f64>>, Bound<'py, PyArray4<f64>>);
+type LossAndGrad<'py> = (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray3<f32>>);
+
 type GuidanceArrays<'py> = (
     Bound<'py, PyArray1<f32>>,
     Bound<'py, PyArray1<f32>>,
@@ -238,7 +241,7 @@ fn joint_loss_grad<'py>(
     hint: PyReadonlyArray4<'py, f32>,
     mask: PyReadonlyArray3<'py, bool>,
     skeleton_name: &str,
-) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyArray3<f32>>)> {
+) -> PyResult<LossAndGrad<'py>> {
     let skel = skeleton(skeleton_name)?;
     let (zv, mv, sv, hv, kv) = (
         z.as_array(),

@@ -59,8 +59,9 @@ impl OrbitCamera {
     pub fn view_proj(&self, aspect: f32) -> Mat4 {
         let near = (self.distance * 0.01).clamp(0.01, 0.5);
         let far = self.distance * 20.0 + 50.0;
-        let proj = Mat4::perspective_rh(FOV_Y, aspect.max(1e-3), near, far);
-        let view = Mat4::look_at_rh(self.eye(), self.target, Vec3::Y);
+        // wgpu's clip space: depth 0..1, Y up (glam's "directx" convention).
+        let proj = glam::camera::rh::proj::directx::perspective(FOV_Y, aspect.max(1e-3), near, far);
+        let view = glam::camera::rh::view::look_at_mat4(self.eye(), self.target, Vec3::Y);
         proj * view
     }
 

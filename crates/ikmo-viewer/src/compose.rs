@@ -13,11 +13,12 @@ use crate::scene::{self, BodyDraw, Overlays, Palette, Scene};
 /// What a figure or video shows and how.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Style {
-    /// Frame selection (`a:b:step`, lists); `None`: evenly spaced ghosts plus the keyframes.
+    /// Frame selection (`a:b:step`, lists); `None`: with `onion`, evenly spaced ghosts plus the
+    /// keyframes, without it the keyframes and the last frame.
     pub frames: Option<String>,
     /// Earlier frames more transparent.
     pub onion: bool,
-    /// How many frames a figure shows when `frames` is not given.
+    /// How many ghosts an onion-skin figure shows when `frames` is not given.
     pub ghosts: usize,
     /// Extra frames to highlight as keyframes (for files without a pose mask).
     pub highlight: Option<String>,
@@ -35,6 +36,8 @@ pub struct Style {
     pub caption: bool,
     /// Ghost trail length in videos with `onion`.
     pub trail: usize,
+    /// Also draw the keyframe control poses (the targets), faint purple, beside the generated ones.
+    pub key_targets: bool,
 }
 
 impl Default for Style {
@@ -51,6 +54,7 @@ impl Default for Style {
             labels: Vec::new(),
             caption: false,
             trail: 6,
+            key_targets: false,
         }
     }
 }
@@ -76,9 +80,16 @@ pub fn keyframes(m: &Motion, style: &Style) -> Result<Vec<usize>> {
 pub fn figure_frames(m: &Motion, style: &Style, keys: &[usize]) -> Result<Vec<usize>> {
     let mut f = match &style.frames {
         Some(spec) => frames::parse(spec, m.n_frames, "--frames")?,
-        None => {
+        // Onion skin: evenly spaced ghosts; solid bodies: only the keyframes and the last pose,
+        // which stay readable without transparency.
+        None if style.onion => {
             let mut f = frames::evenly_spaced(m.n_frames, style.ghosts);
             f.extend_from_slice(keys);
+            f
+        }
+        None => {
+            let mut f = keys.to_vec();
+            f.push(m.n_frames - 1);
             f
         }
     };
@@ -109,8 +120,18 @@ pub fn camera_for(
             (az, (20.0 + 18.0 * roundness).to_radians())
         }
     };
-    let mut cam = OrbitCamera::fit(&points, azimuth, elevation, aspect, 0.88);
+    // Leave room for the labels above and the caption below.
+    let top = motions.len() > 1 || !style.labels.is_empty();
+    let bottom = style.caption && motions.iter().any(|m| !m.text.trim().is_empty());
+    let fill = if top || bottom { 0.78 } else { 0.88 };
+    let mut cam = OrbitCamera::fit(&points, azimuth, elevation, aspect, fill);
     cam.distance *= style.zoom;
+    let shift = match (top, bottom) {
+        (true, false) => 0.05,
+        (false, true) => -0.05,
+        _ => 0.0,
+    };
+    cam.pan(0.0, shift);
     cam
 }
 
@@ -128,7 +149,10 @@ pub fn figure(
     for m in motions {
         let keys = keyframes(m, style)?;
         let frames = figure_frames(m, style, &keys)?;
-        let bodies = scene::figure_bodies(&frames, &keys, style.onion, &style.palette);
+        let mut bodies = scene::figure_bodies(&frames, &keys, style.onion, &style.palette);
+        if style.key_targets {
+            bodies.extend(target_bodies(m, &style.palette));
+        }
         scenes.push(scene::build(
             m,
             &bodies,
@@ -166,14 +190,32 @@ pub fn video_bodies(m: &Motion, style: &Style, t: usize) -> Result<Vec<BodyDraw>
     let keys = keyframes(m, style)?;
     let step = (m.fps / 5.0).round().max(1.0) as usize;
     let trail = if style.onion { style.trail } else { 0 };
-    Ok(scene::animation_bodies(
+    let mut bodies = scene::animation_bodies(
         t.min(m.n_frames - 1),
         &keys,
         trail,
         step,
         true,
         &style.palette,
-    ))
+    );
+    if style.key_targets {
+        bodies.extend(target_bodies(m, &style.palette));
+    }
+    Ok(bodies)
+}
+
+/// The keyframe control poses of `m` (from its `poses` array), as faint purple bodies.
+#[must_use]
+pub fn target_bodies(m: &Motion, palette: &scene::Palette) -> Vec<BodyDraw> {
+    m.keyframes()
+        .into_iter()
+        .map(|frame| BodyDraw {
+            frame,
+            color: palette.keyframe,
+            alpha: 0.35,
+            key_target: true,
+        })
+        .collect()
 }
 
 /// Labels of `n` side-by-side panels in an image of `size`, plus the caption.

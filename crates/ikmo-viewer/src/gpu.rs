@@ -112,7 +112,8 @@ impl Gpu {
             .errors
             .lock()
             .map_err(|_| ViewerError::Gpu("error log poisoned".into()))?;
-        match v.drain(..).next() {
+        let first = v.drain(..).next();
+        match first {
             Some(e) => Err(ViewerError::Gpu(e)),
             None => Ok(()),
         }

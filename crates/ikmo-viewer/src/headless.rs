@@ -45,11 +45,11 @@ pub struct Offscreen {
 }
 
 impl Offscreen {
-    /// Sets up an offscreen target of `size` on `gpu`.
+    /// Sets up an offscreen target of `size` on `gpu`, drawing with `samples` per pixel (1 or 4).
     ///
     /// # Errors
     /// [`ViewerError::Usage`] when the size exceeds what the adapter supports.
-    pub fn new(gpu: &Gpu, size: (u32, u32)) -> Result<Self> {
+    pub fn new(gpu: &Gpu, size: (u32, u32), samples: u32) -> Result<Self> {
         let max = gpu.device.limits().max_texture_dimension_2d;
         if size.0 == 0 || size.1 == 0 || size.0 > max || size.1 > max {
             return Err(ViewerError::usage(
@@ -61,8 +61,8 @@ impl Offscreen {
             ));
         }
         let device = &gpu.device;
-        let renderer = Renderer::new(device, FORMAT);
-        let targets = Targets::new(device, FORMAT, size);
+        let renderer = Renderer::new(device, FORMAT, samples);
+        let targets = Targets::new(device, FORMAT, size, samples);
         let texture = device.create_texture(&wgpu::TextureDescriptor {
             label: Some("frame"),
             size: wgpu::Extent3d {
@@ -111,7 +111,8 @@ impl Offscreen {
         let (w, h) = self.size;
         let n = panels.len().max(1) as u32;
         for (i, p) in panels.iter().enumerate() {
-            let x0 = w * i as u32 / n;
+            // Panels after the first start 2 px later: the gap shows the clear colour as a divider.
+            let x0 = w * i as u32 / n + if i > 0 { 2 } else { 0 };
             let x1 = w * (i as u32 + 1) / n;
             let rect = [x0 as f32, 0.0, (x1 - x0) as f32, h as f32];
             self.renderer.prepare(
@@ -128,6 +129,8 @@ impl Offscreen {
         let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("frame"),
         });
+        self.renderer
+            .encode_shadows(&mut encoder, &self.views[..panels.len()]);
         {
             let mut pass = self.targets.begin(&mut encoder, &self.view);
             for v in &self.views[..panels.len()] {
@@ -352,12 +355,14 @@ impl VideoWriter {
                 ]);
             }
             "gif" => {}
-            other => return Err(ViewerError::usage(
-                "--video",
-                format!(
+            other => {
+                return Err(ViewerError::usage(
+                    "--video",
+                    format!(
                     "unsupported video extension {other:?}; use .mp4, .mov, .mkv, .webm or .gif"
                 ),
-            )),
+                ))
+            }
         }
         cmd.arg(&tmp)
             .stdin(Stdio::piped())

@@ -63,7 +63,8 @@ struct StyleArgs {
     /// Onion skin: earlier frames more transparent (videos: a fading trail).
     #[arg(long)]
     onion: bool,
-    /// How many frames a figure shows when --frames is not given (keyframes come on top).
+    /// How many ghosts an onion-skin figure shows when --frames is not given (keyframes come on
+    /// top). Without --onion and --frames a figure shows the keyframes and the last frame.
     #[arg(long, default_value_t = 12)]
     ghosts: usize,
     /// Frames to highlight as keyframes in addition to the file's pose mask.
@@ -90,6 +91,10 @@ struct StyleArgs {
     /// Print the text prompt under the figure.
     #[arg(long)]
     caption: bool,
+    /// Also draw the keyframe control poses (the file's `poses`), faint purple, to compare
+    /// with the generated poses at those frames.
+    #[arg(long)]
+    key_targets: bool,
     /// Ghosts trailing the body in videos and the viewer with --onion.
     #[arg(long, default_value_t = 6)]
     trail: usize,
@@ -108,6 +113,9 @@ struct RenderArgs {
     /// Image size in pixels.
     #[arg(long, default_value = "1280x720", value_name = "WxH")]
     size: String,
+    /// Samples per pixel: 4 anti-aliases edges, 1 is faster (drafts, long videos).
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=4))]
+    samples: u32,
     /// Use a hardware adapter when there is one (default: the software adapter, same pixels everywhere).
     #[arg(long)]
     gpu: bool,
@@ -206,6 +214,7 @@ impl StyleArgs {
             labels: self.label.clone(),
             caption: self.caption,
             trail: self.trail,
+            key_targets: self.key_targets,
             ..Style::default()
         })
     }
@@ -250,7 +259,13 @@ fn render(args: &RenderArgs) -> Result<()> {
     } else {
         AdapterChoice::Software
     })?;
-    let mut off = Offscreen::new(&gpu, size)?;
+    if !matches!(args.samples, 1 | 4) {
+        return Err(ViewerError::usage(
+            "--samples",
+            format!("must be 1 or 4, got {}", args.samples),
+        ));
+    }
+    let mut off = Offscreen::new(&gpu, size, args.samples)?;
     let aspect = size.0 as f32 / refs.len() as f32 / size.1 as f32;
 
     if let Some(out) = &args.output {
@@ -270,16 +285,17 @@ fn render(args: &RenderArgs) -> Result<()> {
         }
         headless::write_png(out, size, &pixels)?;
         if !args.quiet {
-            let bodies: usize = scenes.iter().map(|s| s.ghosts.len()).sum();
+            let bodies: usize = scenes.iter().map(|s| s.bodies).sum();
             eprintln!(
-                "wrote {} ({}x{}, {} ghost{}, {}) in {:.2} s",
+                "wrote {} ({}x{}, {} frame{}{}) in {:.2} s on {}",
                 out.display(),
                 size.0,
                 size.1,
                 bodies,
                 if bodies == 1 { "" } else { "s" },
+                if style.onion { ", onion skin" } else { "" },
+                start.elapsed().as_secs_f32(),
                 gpu.describe(),
-                start.elapsed().as_secs_f32()
             );
         }
     }
@@ -428,7 +444,18 @@ fn info(args: &InfoArgs) -> Result<()> {
 }
 
 fn main() -> ExitCode {
+    // Bad input never panics (it is a ViewerError); a panic is a bug, so say so plainly.
+    std::panic::set_hook(Box::new(|info| {
+        eprintln!(
+            "ikmo-viewer: internal error (a bug; please report it with the command line): {info}"
+        );
+    }));
     let cli = Cli::parse();
+    if matches!(cli.command, Command::Render(_)) && std::env::var_os("NODEVICE_SELECT").is_none() {
+        // Mesa's device-select layer only picks among GPUs, and on a headless machine it prints
+        // a spurious Wayland error. Set while the process is still single-threaded.
+        std::env::set_var("NODEVICE_SELECT", "1");
+    }
     let result = match &cli.command {
         Command::Render(a) => render(a),
         Command::View(a) => view(a),

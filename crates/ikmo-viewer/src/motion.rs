@@ -104,7 +104,7 @@ impl Motion {
                 }
             }
         }
-        if joints.is_empty() || joints.len() % n_joints != 0 {
+        if joints.is_empty() || !joints.len().is_multiple_of(n_joints) {
             return Err(ViewerError::field(
                 source,
                 "joints",

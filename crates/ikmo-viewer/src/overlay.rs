@@ -72,7 +72,7 @@ impl Overlay {
         let out = self.ctx.run_ui(raw, |ui| {
             let painter = ui
                 .ctx()
-                .layer_painter(LayerId::new(Order::Foreground, egui::Id::new("labels")));
+                .layer_painter(LayerId::new(Order::Foreground, egui::Id::unique("labels")));
             for l in labels {
                 let color = Color32::from_rgb(l.color[0], l.color[1], l.color[2]);
                 let galley = painter.layout(
@@ -115,15 +115,22 @@ impl Overlay {
         queue: &wgpu::Queue,
         encoder: &mut wgpu::CommandEncoder,
         size: (u32, u32),
-        out: egui::FullOutput,
+        mut out: egui::FullOutput,
     ) -> Prepared {
         let screen = egui_wgpu::ScreenDescriptor {
             size_in_pixels: [size.0, size.1],
             pixels_per_point: out.pixels_per_point,
         };
-        let prims = self.ctx.tessellate(out.shapes, out.pixels_per_point);
-        for (id, delta) in &out.textures_delta.set {
-            self.renderer.update_texture(device, queue, *id, delta);
+        // Take the texture changes out: egui asserts that none is dropped unapplied.
+        let set = std::mem::take(&mut out.textures_delta.set);
+        let free = std::mem::take(&mut out.textures_delta.free);
+        let prims = self
+            .ctx
+            .tessellate(std::mem::take(&mut out.shapes), out.pixels_per_point);
+        for (id, deltas) in &set {
+            for delta in deltas {
+                self.renderer.update_texture(device, queue, *id, delta);
+            }
         }
         let extra = self
             .renderer
@@ -134,7 +141,7 @@ impl Overlay {
         Prepared {
             prims,
             screen,
-            free: out.textures_delta.free,
+            free: free.into_iter().collect(),
         }
     }
 

@@ -8,7 +8,7 @@ use glam::Vec3;
 use crate::camera::OrbitCamera;
 use crate::scene::{rgba, Capsule, Scene, Stroke};
 
-/// Samples per pixel.
+/// Samples per pixel of figures and the window (anti-aliased edges).
 pub const MSAA: u32 = 4;
 /// Depth buffer format.
 pub const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
@@ -56,7 +56,13 @@ struct Globals {
     bg_bottom: [f32; 4],
     ground_color: [f32; 4],
     grid_color: [f32; 4],
+    shadow_rect: [f32; 4],
 }
+
+/// Side of the floor-space shadow mask in texels.
+const SHADOW_MASK_SIZE: u32 = 512;
+/// The shadow mask's format (one channel, blendable with `max`).
+const SHADOW_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R8Unorm;
 
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
@@ -99,6 +105,38 @@ fn capsule_mesh(segments: u32, rings: u32) -> (Vec<MeshVertex>, Vec<u16>) {
     (verts, idx)
 }
 
+/// Above this many capsules (about 45 bodies) the coarse mesh is used: a software rasteriser
+/// spends most of a crowded onion-skin figure on vertices, and small overlapping ghosts do not
+/// show the facets.
+const COARSE_ABOVE: u32 = 1200;
+
+/// A capsule mesh on the GPU.
+struct Mesh {
+    vertices: wgpu::Buffer,
+    indices: wgpu::Buffer,
+    count: u32,
+}
+
+impl Mesh {
+    fn new(device: &wgpu::Device, segments: u32, rings: u32) -> Self {
+        use wgpu::util::DeviceExt;
+        let (verts, idx) = capsule_mesh(segments, rings);
+        Self {
+            vertices: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("capsule mesh"),
+                contents: bytemuck::cast_slice(&verts),
+                usage: wgpu::BufferUsages::VERTEX,
+            }),
+            indices: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("capsule indices"),
+                contents: bytemuck::cast_slice(&idx),
+                usage: wgpu::BufferUsages::INDEX,
+            }),
+            count: idx.len() as u32,
+        }
+    }
+}
+
 const CAPSULE_ATTRS: [wgpu::VertexAttribute; 5] = wgpu::vertex_attr_array![
     1 => Float32x3, 2 => Float32, 3 => Float32x3, 4 => Float32, 5 => Float32x4
 ];
@@ -118,10 +156,13 @@ fn capsule_layout() -> wgpu::VertexBufferLayout<'static> {
 /// The pipelines and shared meshes; one per device and target format.
 pub struct Renderer {
     format: wgpu::TextureFormat,
+    samples: u32,
+    // Globals only (the shadow-mask pass); globals + mask + sampler (the scene).
+    shadow_layout: wgpu::BindGroupLayout,
     layout: wgpu::BindGroupLayout,
-    mesh: wgpu::Buffer,
-    mesh_index: wgpu::Buffer,
-    mesh_indices: u32,
+    sampler: wgpu::Sampler,
+    // Capsule meshes: fine, and coarse for crowded scenes (see `COARSE_ABOVE`).
+    meshes: [Mesh; 2],
     background: wgpu::RenderPipeline,
     ground: wgpu::RenderPipeline,
     shadow: wgpu::RenderPipeline,
@@ -144,43 +185,100 @@ struct PipeSpec<'a> {
 }
 
 impl Renderer {
-    /// Builds the pipelines for colour targets of `format`.
+    /// Builds the pipelines for colour targets of `format` with `samples` per pixel (1 or 4).
     #[must_use]
-    pub fn new(device: &wgpu::Device, format: wgpu::TextureFormat) -> Self {
-        use wgpu::util::DeviceExt;
+    pub fn new(device: &wgpu::Device, format: wgpu::TextureFormat, samples: u32) -> Self {
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("ikmo scene"),
             source: wgpu::ShaderSource::Wgsl(include_str!("shader.wgsl").into()),
         });
-        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        let globals_entry = wgpu::BindGroupLayoutEntry {
+            binding: 0,
+            visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Uniform,
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        };
+        let shadow_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("globals"),
-            entries: &[wgpu::BindGroupLayoutEntry {
-                binding: 0,
-                visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
-                ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Uniform,
-                    has_dynamic_offset: false,
-                    min_binding_size: None,
+            entries: &[globals_entry],
+        });
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("globals + shadow mask"),
+            entries: &[
+                globals_entry,
+                wgpu::BindGroupLayoutEntry {
+                    binding: 1,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Texture {
+                        sample_type: wgpu::TextureSampleType::Float { filterable: true },
+                        view_dimension: wgpu::TextureViewDimension::D2,
+                        multisampled: false,
+                    },
+                    count: None,
                 },
-                count: None,
-            }],
+                wgpu::BindGroupLayoutEntry {
+                    binding: 2,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
+                    count: None,
+                },
+            ],
         });
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("scene"),
             bind_group_layouts: &[Some(&layout)],
             immediate_size: 0,
         });
-        let (verts, idx) = capsule_mesh(16, 6);
-        let mesh = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("capsule mesh"),
-            contents: bytemuck::cast_slice(&verts),
-            usage: wgpu::BufferUsages::VERTEX,
+        let shadow_pipeline_layout =
+            device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some("shadow mask"),
+                bind_group_layouts: &[Some(&shadow_layout)],
+                immediate_size: 0,
+            });
+        let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
+            label: Some("shadow mask"),
+            mag_filter: wgpu::FilterMode::Linear,
+            min_filter: wgpu::FilterMode::Linear,
+            ..Default::default()
         });
-        let mesh_index = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("capsule indices"),
-            contents: bytemuck::cast_slice(&idx),
-            usage: wgpu::BufferUsages::INDEX,
+        let max_blend = wgpu::BlendComponent {
+            src_factor: wgpu::BlendFactor::One,
+            dst_factor: wgpu::BlendFactor::One,
+            operation: wgpu::BlendOperation::Max,
+        };
+        let shadow = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("shadow mask"),
+            layout: Some(&shadow_pipeline_layout),
+            vertex: wgpu::VertexState {
+                module: &module,
+                entry_point: Some("vs_shadow"),
+                compilation_options: wgpu::PipelineCompilationOptions::default(),
+                buffers: &[Some(capsule_layout())],
+            },
+            primitive: wgpu::PrimitiveState::default(),
+            depth_stencil: None,
+            multisample: wgpu::MultisampleState::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &module,
+                entry_point: Some("fs_shadow"),
+                compilation_options: wgpu::PipelineCompilationOptions::default(),
+                targets: &[Some(wgpu::ColorTargetState {
+                    format: SHADOW_FORMAT,
+                    blend: Some(wgpu::BlendState {
+                        color: max_blend,
+                        alpha: max_blend,
+                    }),
+                    write_mask: wgpu::ColorWrites::ALL,
+                })],
+            }),
+            multiview_mask: None,
+            cache: None,
         });
+        let meshes = [Mesh::new(device, 16, 6), Mesh::new(device, 10, 3)];
 
         let make = |s: PipeSpec<'_>| {
             device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
@@ -205,7 +303,7 @@ impl Renderer {
                     bias: wgpu::DepthBiasState::default(),
                 }),
                 multisample: wgpu::MultisampleState {
-                    count: MSAA,
+                    count: samples,
                     mask: !0,
                     alpha_to_coverage_enabled: false,
                 },
@@ -233,17 +331,13 @@ impl Renderer {
             step_mode: wgpu::VertexStepMode::Instance,
             attributes: &STROKE_ATTRS,
         };
-        let min_blend = wgpu::BlendComponent {
-            src_factor: wgpu::BlendFactor::One,
-            dst_factor: wgpu::BlendFactor::One,
-            operation: wgpu::BlendOperation::Min,
-        };
         let body_buffers = [Some(mesh_layout.clone()), Some(capsule_layout())];
         let all = wgpu::ColorWrites::ALL;
         let less = wgpu::CompareFunction::Less;
         let back = Some(wgpu::Face::Back);
         Self {
             format,
+            samples,
             background: make(PipeSpec {
                 label: "background",
                 vs: "vs_background",
@@ -252,7 +346,8 @@ impl Renderer {
                 blend: None,
                 write_mask: all,
                 depth_write: false,
-                depth_compare: wgpu::CompareFunction::Always,
+                // Only where nothing nearer was drawn (it sits on the far plane, the depth clear value).
+                depth_compare: wgpu::CompareFunction::LessEqual,
                 cull: None,
             }),
             ground: make(PipeSpec {
@@ -266,20 +361,7 @@ impl Renderer {
                 depth_compare: less,
                 cull: None,
             }),
-            shadow: make(PipeSpec {
-                label: "shadow",
-                vs: "vs_shadow",
-                fs: "fs_shadow",
-                buffers: &[Some(capsule_layout())],
-                blend: Some(wgpu::BlendState {
-                    color: min_blend,
-                    alpha: min_blend,
-                }),
-                write_mask: all,
-                depth_write: false,
-                depth_compare: wgpu::CompareFunction::LessEqual,
-                cull: None,
-            }),
+            shadow,
             stroke: make(PipeSpec {
                 label: "stroke",
                 vs: "vs_stroke",
@@ -324,11 +406,17 @@ impl Renderer {
                 depth_compare: wgpu::CompareFunction::Equal,
                 cull: back,
             }),
+            shadow_layout,
             layout,
-            mesh,
-            mesh_index,
-            mesh_indices: idx.len() as u32,
+            sampler,
+            meshes,
         }
+    }
+
+    /// Samples per pixel the pipelines draw with.
+    #[must_use]
+    pub fn samples(&self) -> u32 {
+        self.samples
     }
 
     /// The colour format the pipelines draw into.
@@ -346,17 +434,54 @@ impl Renderer {
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let bind = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        let mask = device
+            .create_texture(&wgpu::TextureDescriptor {
+                label: Some("shadow mask"),
+                size: wgpu::Extent3d {
+                    width: SHADOW_MASK_SIZE,
+                    height: SHADOW_MASK_SIZE,
+                    depth_or_array_layers: 1,
+                },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format: SHADOW_FORMAT,
+                usage: wgpu::TextureUsages::RENDER_ATTACHMENT
+                    | wgpu::TextureUsages::TEXTURE_BINDING,
+                view_formats: &[],
+            })
+            .create_view(&wgpu::TextureViewDescriptor::default());
+        let shadow_bind = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("globals"),
-            layout: &self.layout,
+            layout: &self.shadow_layout,
             entries: &[wgpu::BindGroupEntry {
                 binding: 0,
                 resource: globals.as_entire_binding(),
             }],
         });
+        let bind = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("globals + shadow mask"),
+            layout: &self.layout,
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: globals.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: wgpu::BindingResource::TextureView(&mask),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 2,
+                    resource: wgpu::BindingResource::Sampler(&self.sampler),
+                },
+            ],
+        });
         ViewGpu {
             globals,
             bind,
+            shadow_bind,
+            mask,
             capsules: None,
             strokes: None,
             n_opaque: 0,
@@ -364,6 +489,7 @@ impl Renderer {
             n_strokes: 0,
             ghost_order: Vec::new(),
             rect: [0.0; 4],
+            shadows: false,
         }
     }
 
@@ -388,9 +514,15 @@ impl Renderer {
         };
         let (r, _, f) = light_cam.basis();
         let fh = Vec3::new(f.x, 0.0, f.z).normalize_or(Vec3::Z);
-        // From above, behind the camera's left shoulder: shadows fall back and to the right.
-        let light = (Vec3::Y * 1.0 - fh * 0.55 - r * 0.45).normalize();
+        // From above and the camera's left: shadows fall to the right and a little back.
+        let light = (Vec3::Y * 1.0 - fh * 0.35 - r * 0.6).normalize();
         let srgb = if self.format.is_srgb() { 0.0 } else { 1.0 };
+        let casts = scene
+            .opaque
+            .iter()
+            .chain(&scene.ghost_capsules)
+            .any(|c| c.shadow > 0.0);
+        view.shadows = casts;
         let g = Globals {
             view_proj: camera.view_proj(aspect).to_cols_array_2d(),
             eye: camera.eye().extend(1.0).to_array(),
@@ -402,11 +534,17 @@ impl Renderer {
                 scene.ground.centre.y,
                 scene.ground.radius,
             ],
-            params: [srgb, look.grid_spacing, look.shadow, 0.0],
+            params: [
+                srgb,
+                look.grid_spacing,
+                if casts { look.shadow } else { 0.0 },
+                0.0,
+            ],
             bg_top: rgba(look.bg_top, 1.0),
             bg_bottom: rgba(look.bg_bottom, 1.0),
             ground_color: rgba(look.floor, 1.0),
             grid_color: rgba(look.grid, 1.0),
+            shadow_rect: shadow_rect(scene),
         };
         queue.write_buffer(&view.globals, 0, bytemuck::bytes_of(&g));
 
@@ -434,44 +572,91 @@ impl Renderer {
         view.rect = rect;
     }
 
-    /// Draws a prepared viewport into `pass`.
+    /// Draws the shadow masks of prepared viewports; encode before the scene pass.
+    pub fn encode_shadows(&self, encoder: &mut wgpu::CommandEncoder, views: &[ViewGpu]) {
+        for view in views.iter().filter(|v| v.shadows) {
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("shadow mask"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view: &view.mask,
+                    depth_slice: None,
+                    resolve_target: None,
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                        store: wgpu::StoreOp::Store,
+                    },
+                })],
+                depth_stencil_attachment: None,
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            if let (Some(caps), true) = (&view.capsules, view.n_capsules > 0) {
+                pass.set_pipeline(&self.shadow);
+                pass.set_bind_group(0, &view.shadow_bind, &[]);
+                pass.set_vertex_buffer(0, caps.slice(..));
+                pass.draw(0..6, 0..view.n_capsules);
+            }
+        }
+    }
+
+    /// Draws a prepared viewport into `pass` (after [`Renderer::encode_shadows`]).
     pub fn draw(&self, pass: &mut wgpu::RenderPass<'_>, view: &ViewGpu) {
         let [x, y, w, h] = view.rect;
         pass.set_viewport(x, y, w, h, 0.0, 1.0);
         pass.set_scissor_rect(x as u32, y as u32, w as u32, h as u32);
         pass.set_bind_group(0, &view.bind, &[]);
-        pass.set_pipeline(&self.background);
-        pass.draw(0..3, 0..1);
+        let bodies = view.capsules.as_ref().filter(|_| view.n_capsules > 0);
+        let mesh = &self.meshes[usize::from(view.n_capsules > COARSE_ABOVE)];
+        if let Some(caps) = bodies {
+            pass.set_vertex_buffer(0, mesh.vertices.slice(..));
+            pass.set_vertex_buffer(1, caps.slice(..));
+            pass.set_index_buffer(mesh.indices.slice(..), wgpu::IndexFormat::Uint16);
+        }
+        // Solid bodies first: the floor and the sky are then shaded only where they show
+        // (the software rasteriser spends most of a frame on those two).
+        if let (Some(_), true) = (bodies, view.n_opaque > 0) {
+            pass.set_pipeline(&self.opaque);
+            pass.draw_indexed(0..mesh.count, 0, 0..view.n_opaque);
+        }
         pass.set_pipeline(&self.ground);
         pass.draw(0..6, 0..1);
-        let Some(caps) = &view.capsules else { return };
-        if view.n_capsules > 0 {
-            pass.set_pipeline(&self.shadow);
-            pass.set_vertex_buffer(0, caps.slice(..));
-            pass.draw(0..6, 0..view.n_capsules);
-        }
+        pass.set_pipeline(&self.background);
+        pass.draw(0..3, 0..1);
         if let (Some(strokes), true) = (&view.strokes, view.n_strokes > 0) {
             pass.set_pipeline(&self.stroke);
             pass.set_vertex_buffer(0, strokes.slice(..));
             pass.draw(0..6, 0..view.n_strokes);
         }
-        if view.n_capsules == 0 {
-            return;
-        }
-        pass.set_vertex_buffer(0, self.mesh.slice(..));
-        pass.set_vertex_buffer(1, caps.slice(..));
-        pass.set_index_buffer(self.mesh_index.slice(..), wgpu::IndexFormat::Uint16);
-        if view.n_opaque > 0 {
-            pass.set_pipeline(&self.opaque);
-            pass.draw_indexed(0..self.mesh_indices, 0, 0..view.n_opaque);
-        }
-        for range in &view.ghost_order {
-            pass.set_pipeline(&self.ghost_depth);
-            pass.draw_indexed(0..self.mesh_indices, 0, range.clone());
-            pass.set_pipeline(&self.ghost_color);
-            pass.draw_indexed(0..self.mesh_indices, 0, range.clone());
+        if let Some(caps) = bodies {
+            pass.set_vertex_buffer(0, mesh.vertices.slice(..));
+            pass.set_vertex_buffer(1, caps.slice(..));
+            for range in &view.ghost_order {
+                pass.set_pipeline(&self.ghost_depth);
+                pass.draw_indexed(0..mesh.count, 0, range.clone());
+                pass.set_pipeline(&self.ghost_color);
+                pass.draw_indexed(0..mesh.count, 0, range.clone());
+            }
         }
     }
+}
+
+/// The floor area the shadow mask covers: everything drawn, plus a margin for soft edges.
+fn shadow_rect(scene: &Scene) -> [f32; 4] {
+    let (mut lo, mut hi) = (
+        glam::Vec2::splat(f32::INFINITY),
+        glam::Vec2::splat(f32::NEG_INFINITY),
+    );
+    for p in &scene.extent {
+        lo = lo.min(glam::Vec2::new(p.x, p.z));
+        hi = hi.max(glam::Vec2::new(p.x, p.z));
+    }
+    if !lo.x.is_finite() {
+        return [-1.0, -1.0, 2.0, 2.0];
+    }
+    let margin = 1.0;
+    let size = (hi - lo + glam::Vec2::splat(2.0 * margin)).max(glam::Vec2::splat(0.5));
+    [lo.x - margin, lo.y - margin, size.x, size.y]
 }
 
 fn upload<T: Pod>(
@@ -502,6 +687,8 @@ fn upload<T: Pod>(
 pub struct ViewGpu {
     globals: wgpu::Buffer,
     bind: wgpu::BindGroup,
+    shadow_bind: wgpu::BindGroup,
+    mask: wgpu::TextureView,
     capsules: Option<wgpu::Buffer>,
     strokes: Option<wgpu::Buffer>,
     n_opaque: u32,
@@ -509,20 +696,27 @@ pub struct ViewGpu {
     n_strokes: u32,
     ghost_order: Vec<std::ops::Range<u32>>,
     rect: [f32; 4],
+    shadows: bool,
 }
 
-/// The multisampled colour and depth buffers a frame is drawn into before it is resolved.
+/// The depth buffer, and the multisampled colour buffer a frame is resolved from (none with one
+/// sample: the frame is drawn straight into its target).
 pub struct Targets {
     /// Size in pixels.
     pub size: (u32, u32),
-    color: wgpu::TextureView,
+    color: Option<wgpu::TextureView>,
     depth: wgpu::TextureView,
 }
 
 impl Targets {
-    /// Targets of `size` for colour `format`.
+    /// Targets of `size` for colour `format` with `samples` per pixel.
     #[must_use]
-    pub fn new(device: &wgpu::Device, format: wgpu::TextureFormat, size: (u32, u32)) -> Self {
+    pub fn new(
+        device: &wgpu::Device,
+        format: wgpu::TextureFormat,
+        size: (u32, u32),
+        samples: u32,
+    ) -> Self {
         let make = |fmt, label| {
             device
                 .create_texture(&wgpu::TextureDescriptor {
@@ -533,7 +727,7 @@ impl Targets {
                         depth_or_array_layers: 1,
                     },
                     mip_level_count: 1,
-                    sample_count: MSAA,
+                    sample_count: samples,
                     dimension: wgpu::TextureDimension::D2,
                     format: fmt,
                     usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
@@ -543,26 +737,36 @@ impl Targets {
         };
         Self {
             size,
-            color: make(format, "msaa colour"),
+            color: (samples > 1).then(|| make(format, "msaa colour")),
             depth: make(DEPTH_FORMAT, "depth"),
         }
     }
 
-    /// Starts the scene pass, resolving into `resolve` (a single-sample view of the same size).
+    /// Starts the scene pass into `target` (a single-sample view of the same size).
     pub fn begin<'e>(
         &self,
         encoder: &'e mut wgpu::CommandEncoder,
-        resolve: &wgpu::TextureView,
+        target: &wgpu::TextureView,
     ) -> wgpu::RenderPass<'e> {
+        let (view, resolve_target, store) = match &self.color {
+            Some(msaa) => (msaa, Some(target), wgpu::StoreOp::Discard),
+            None => (target, None, wgpu::StoreOp::Store),
+        };
         encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
             label: Some("scene"),
             color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                view: &self.color,
+                view,
                 depth_slice: None,
-                resolve_target: Some(resolve),
+                resolve_target,
                 ops: wgpu::Operations {
-                    load: wgpu::LoadOp::Clear(wgpu::Color::WHITE),
-                    store: wgpu::StoreOp::Discard,
+                    // Shows only between side-by-side panels.
+                    load: wgpu::LoadOp::Clear(wgpu::Color {
+                        r: 0.55,
+                        g: 0.57,
+                        b: 0.6,
+                        a: 1.0,
+                    }),
+                    store,
                 },
             })],
             depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {

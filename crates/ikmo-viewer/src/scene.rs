@@ -80,6 +80,8 @@ pub struct Scene {
     pub ground: Ground,
     /// Points the camera must see (bodies and paths).
     pub extent: Vec<Vec3>,
+    /// How many bodies (poses) are drawn.
+    pub bodies: usize,
 }
 
 /// Colours, in sRGB as people pick them.
@@ -371,7 +373,14 @@ impl BodyStyle {
             .map(|n| n.to_ascii_lowercase())
             .collect();
         let head = lower.iter().position(|n| n == "head").map(|j| (j, 0.098));
-        let has_children = |j: usize| motion.parents.iter().any(|p| *p == Some(j));
+        // Wrists that end a chain (BVH end sites do not count) get a small hand.
+        let has_children = |j: usize| {
+            motion
+                .parents
+                .iter()
+                .zip(&lower)
+                .any(|(p, n)| *p == Some(j) && !n.ends_with("_end"))
+        };
         let hands = lower
             .iter()
             .enumerate()
@@ -484,6 +493,14 @@ pub fn build(
             motion.frame(body.frame)
         };
         extent.extend_from_slice(joints);
+        // The head sphere reaches past its joint; keep it inside the frame too.
+        if let Some((h, r)) = style.head {
+            extent.extend(
+                [Vec3::Y, Vec3::X, Vec3::Z]
+                    .iter()
+                    .flat_map(|d| [joints[h] + *d * r * 1.5, joints[h] - *d * r]),
+            );
+        }
         let color = rgba(body.color, body.alpha);
         if body.alpha >= 0.999 {
             push_body(&mut opaque, joints, motion, &style, color, shadow_on);
@@ -583,6 +600,7 @@ pub fn build(
         strokes,
         ground,
         extent,
+        bodies: bodies.len(),
     }
 }
 
@@ -622,6 +640,7 @@ impl Scene {
         }));
         self.strokes.extend_from_slice(&other.strokes);
         self.extent.extend_from_slice(&other.extent);
+        self.bodies += other.bodies;
         let (a, b) = (self.ground, other.ground);
         let centre = (a.centre + b.centre) * 0.5;
         let radius =

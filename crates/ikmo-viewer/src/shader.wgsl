@@ -16,9 +16,14 @@ struct Globals {
     bg_bottom: vec4<f32>,
     ground_color: vec4<f32>,
     grid_color: vec4<f32>,
+    // Floor area covered by the shadow mask: min x, min z, size x, size z.
+    shadow_rect: vec4<f32>,
 };
 
 @group(0) @binding(0) var<uniform> g: Globals;
+// Soft contact shadows, rendered into a floor-space mask before the scene (see vs_shadow).
+@group(0) @binding(1) var shadow_mask: texture_2d<f32>;
+@group(0) @binding(2) var shadow_sampler: sampler;
 
 fn encode(c: vec3<f32>) -> vec3<f32> {
     if (g.params.x < 0.5) {
@@ -90,9 +95,21 @@ fn floor_color(world: vec3<f32>, frag: vec2<f32>) -> vec3<f32> {
     return mix(c, background(frag), smoothstep(0.45, 0.95, r));
 }
 
+fn shadow_at(world: vec3<f32>) -> f32 {
+    if (g.params.z <= 0.0) {
+        return 0.0;
+    }
+    let uv = (world.xz - g.shadow_rect.xy) / g.shadow_rect.zw;
+    if (any(uv < vec2<f32>(0.0)) || any(uv > vec2<f32>(1.0))) {
+        return 0.0;
+    }
+    return textureSampleLevel(shadow_mask, shadow_sampler, uv, 0.0).r;
+}
+
 @fragment
 fn fs_ground(in: GroundOut) -> @location(0) vec4<f32> {
-    return vec4<f32>(encode(floor_color(in.world, in.pos.xy)), 1.0);
+    let c = floor_color(in.world, in.pos.xy) * (1.0 - shadow_at(in.world) * g.params.z);
+    return vec4<f32>(encode(c), 1.0);
 }
 
 // ---------------------------------------------------------------- capsules
@@ -155,9 +172,12 @@ fn fs_capsule(in: BodyOut) -> @location(0) vec4<f32> {
 }
 
 // ---------------------------------------------------------------- shadows
+// Each capsule's shadow is a soft 2D capsule where it lands on the floor along the light,
+// fainter and wider the higher the capsule is. They are drawn into a floor-space mask with
+// `max` blending, so overlapping shadows do not darken twice, and the floor samples the mask.
 struct ShadowOut {
     @builtin(position) pos: vec4<f32>,
-    @location(0) world: vec3<f32>,
+    @location(0) xz: vec2<f32>,
     @location(1) seg: vec4<f32>,
     // radius, height above floor at a, at b, strength
     @location(2) info: vec4<f32>,
@@ -170,21 +190,28 @@ fn project(p: vec3<f32>) -> vec2<f32> {
     return p.xz - l.xz * t;
 }
 
+// Shadows fade out completely for capsules this high (metres above the floor).
+const SHADOW_FADE: f32 = 1.4;
+
 @vertex
 fn vs_shadow(@builtin(vertex_index) i: u32, inst: Capsule) -> ShadowOut {
     let pa = project(inst.a);
     let pb = project(inst.b);
     let ha = max(inst.a.y - g.ground.y - inst.radius, 0.0);
     let hb = max(inst.b.y - g.ground.y - inst.radius, 0.0);
-    let reach = inst.radius * 1.6 + max(ha, hb) * 0.6 + 0.02;
+    let reach = inst.radius * 1.6 + min(max(ha, hb), SHADOW_FADE) * 0.35 + 0.02;
     let lo = min(pa, pb) - vec2<f32>(reach);
     let hi = max(pa, pb) + vec2<f32>(reach);
     let c = ground_corner(i) * 0.5 + 0.5;
     let xz = mix(lo, hi, c);
-    let world = vec3<f32>(xz.x, g.ground.y + 0.001, xz.y);
+    let uv = (xz - g.shadow_rect.xy) / g.shadow_rect.zw;
     var o: ShadowOut;
-    o.pos = g.view_proj * vec4<f32>(world, 1.0);
-    o.world = world;
+    o.pos = vec4<f32>(uv.x * 2.0 - 1.0, 1.0 - uv.y * 2.0, 0.5, 1.0);
+    if (inst.shadow <= 0.0 || min(ha, hb) >= SHADOW_FADE) {
+        // No shadow: a degenerate triangle outside the clip volume.
+        o.pos = vec4<f32>(2.0, 2.0, 2.0, 1.0);
+    }
+    o.xz = xz;
     o.seg = vec4<f32>(pa, pb);
     o.info = vec4<f32>(inst.radius, ha, hb, inst.shadow);
     return o;
@@ -192,19 +219,17 @@ fn vs_shadow(@builtin(vertex_index) i: u32, inst: Capsule) -> ShadowOut {
 
 @fragment
 fn fs_shadow(in: ShadowOut) -> @location(0) vec4<f32> {
-    let p = in.world.xz;
+    let p = in.xz;
     let a = in.seg.xy;
     let ab = in.seg.zw - a;
     let t = clamp(dot(p - a, ab) / max(dot(ab, ab), 1e-8), 0.0, 1.0);
     let d = length(p - (a + ab * t));
     let h = mix(in.info.y, in.info.z, t);
     let r = in.info.x;
-    let soft = r * 0.6 + h * 0.45;
+    let soft = r * 0.5 + h * 0.3;
     let cover = 1.0 - smoothstep(r - soft * 0.5, r + soft, d);
-    let s = cover * in.info.w * g.params.z * exp(-h * 1.8);
-    let c = floor_color(in.world, in.pos.xy) * (1.0 - s);
-    // Blended with `min`, so overlapping shadows do not darken twice.
-    return vec4<f32>(encode(c), 1.0);
+    let fade = 1.0 - smoothstep(0.0, SHADOW_FADE, h);
+    return vec4<f32>(cover * in.info.w * fade, 0.0, 0.0, 1.0);
 }
 
 // ---------------------------------------------------------------- strokes
@@ -253,5 +278,6 @@ fn fs_stroke(in: StrokeOut) -> @location(0) vec4<f32> {
     if (cover <= 0.002) {
         discard;
     }
-    return vec4<f32>(encode(in.color.rgb), in.color.a * cover);
+    let shade = 1.0 - 0.8 * g.params.z * shadow_at(vec3<f32>(in.xz.x, g.ground.y, in.xz.y));
+    return vec4<f32>(encode(in.color.rgb * shade), in.color.a * cover);
 }

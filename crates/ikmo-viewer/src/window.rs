@@ -24,7 +24,7 @@ use crate::gpu::{AdapterChoice, Gpu};
 use crate::headless;
 use crate::motion::Motion;
 use crate::overlay::Overlay;
-use crate::render::{Renderer, Targets, ViewGpu};
+use crate::render::{Renderer, Targets, ViewGpu, MSAA};
 use crate::scene::{self, Scene};
 
 /// Viewer options from the command line.
@@ -210,8 +210,13 @@ impl App {
         }
         config.present_mode = wgpu::PresentMode::AutoVsync;
         surface.configure(&gpu.device, &config);
-        let renderer = Renderer::new(&gpu.device, config.format);
-        let targets = Targets::new(&gpu.device, config.format, (config.width, config.height));
+        let renderer = Renderer::new(&gpu.device, config.format, MSAA);
+        let targets = Targets::new(
+            &gpu.device,
+            config.format,
+            (config.width, config.height),
+            MSAA,
+        );
         let overlay = Overlay::new(&gpu.device, config.format);
         let max_side = gpu.device.limits().max_texture_dimension_2d as usize;
         let egui = egui_winit::State::new(
@@ -244,7 +249,12 @@ impl App {
             g.config.width = size.width;
             g.config.height = size.height;
             g.surface.configure(&g.gpu.device, &g.config);
-            g.targets = Targets::new(&g.gpu.device, g.config.format, (size.width, size.height));
+            g.targets = Targets::new(
+                &g.gpu.device,
+                g.config.format,
+                (size.width, size.height),
+                MSAA,
+            );
         }
     }
 
@@ -268,7 +278,7 @@ impl App {
                 palette.body = [196, 110, 80];
                 palette.root_path = [70, 140, 200];
             }
-            let bodies = scene::animation_bodies(
+            let mut bodies = scene::animation_bodies(
                 t.min(m.n_frames - 1),
                 &keys,
                 trail,
@@ -276,6 +286,9 @@ impl App {
                 self.show_keyframes,
                 &palette,
             );
+            if self.style.key_targets {
+                bodies.extend(compose::target_bodies(m, &palette));
+            }
             out.push(scene::build(
                 m,
                 &bodies,
@@ -326,7 +339,7 @@ impl App {
                     self.set_frame(self.frame() + 1);
                 }
                 let mut f = self.frame();
-                let width = (ui.available_width() - 330.0).max(120.0);
+                let width = (ui.available_width() - 390.0).max(120.0);
                 ui.spacing_mut().slider_width = width;
                 if ui
                     .add(egui::Slider::new(&mut f, 0..=n - 1).show_value(false))
@@ -364,6 +377,7 @@ impl App {
                     egui::Slider::new(&mut self.style.trail, 1..=30).text("ghosts"),
                 );
                 ui.checkbox(&mut self.show_keyframes, "Keyframes");
+                ui.checkbox(&mut self.style.key_targets, "Keyframe targets");
                 ui.checkbox(&mut self.style.overlays.trajectory, "Target trajectory");
                 ui.checkbox(&mut self.style.overlays.root_path, "Root path");
                 ui.checkbox(&mut self.style.overlays.shadows, "Shadows");
@@ -404,12 +418,28 @@ impl App {
         // What is left is the 3D view.
         let r = ui.available_rect_before_wrap();
         let ppp = ui.ctx().pixels_per_point();
-        self.viewport = [
+        let viewport = [
             r.min.x * ppp,
             r.min.y * ppp,
             r.width() * ppp,
             r.height() * ppp,
         ];
+        if viewport[2] != self.viewport[2] || viewport[3] != self.viewport[3] {
+            // Refit the home view to the panels' real shape; keep a view the user has moved.
+            let panels = if self.side_by_side {
+                self.motions.len() as f32
+            } else {
+                1.0
+            };
+            let aspect = viewport[2] / panels / viewport[3].max(1.0);
+            let refs: Vec<&Motion> = self.motions.iter().collect();
+            let home = compose::video_camera(&refs, &self.style, aspect);
+            if self.camera == self.home {
+                self.camera = home;
+            }
+            self.home = home;
+        }
+        self.viewport = viewport;
     }
 
     fn redraw(&mut self) -> Result<()> {
@@ -447,7 +477,7 @@ impl App {
         }
         let n = scenes.len() as f32;
         for (i, s) in scenes.iter().enumerate() {
-            let x0 = (vx + vw * i as f32 / n).floor();
+            let x0 = (vx + vw * i as f32 / n).floor() + if i > 0 { 2.0 } else { 0.0 };
             let x1 = (vx + vw * (i as f32 + 1.0) / n).floor();
             let rect = [x0, vy.floor(), (x1 - x0).max(1.0), vh.floor().max(1.0)];
             let look = crate::render::Look::default();
@@ -462,35 +492,38 @@ impl App {
                 rect,
             );
         }
-        let frame = match g.surface.get_current_texture() {
-            wgpu::CurrentSurfaceTexture::Success(f)
-            | wgpu::CurrentSurfaceTexture::Suboptimal(f) => f,
-            wgpu::CurrentSurfaceTexture::Outdated | wgpu::CurrentSurfaceTexture::Lost => {
-                g.surface.configure(&g.gpu.device, &g.config);
-                g.window.request_redraw();
-                return Ok(());
-            }
-            wgpu::CurrentSurfaceTexture::Timeout | wgpu::CurrentSurfaceTexture::Occluded => {
-                return Ok(())
-            }
-            wgpu::CurrentSurfaceTexture::Validation => {
-                return Err(ViewerError::Gpu(
-                    "the window surface reported a validation error".into(),
-                ))
-            }
-        };
-        let view = frame
-            .texture
-            .create_view(&wgpu::TextureViewDescriptor::default());
         let mut encoder = g
             .gpu
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("window frame"),
             });
+        // egui's texture changes are applied before anything can skip the frame.
         let prepared = g
             .overlay
             .prepare(&g.gpu.device, &g.gpu.queue, &mut encoder, size, out);
+        let frame = match g.surface.get_current_texture() {
+            wgpu::CurrentSurfaceTexture::Success(f)
+            | wgpu::CurrentSurfaceTexture::Suboptimal(f) => f,
+            other => {
+                g.overlay.finish(prepared);
+                g.gpu.queue.submit([encoder.finish()]);
+                return match other {
+                    wgpu::CurrentSurfaceTexture::Validation => Err(ViewerError::Gpu(
+                        "the window surface reported a validation error".into(),
+                    )),
+                    wgpu::CurrentSurfaceTexture::Outdated | wgpu::CurrentSurfaceTexture::Lost => {
+                        g.surface.configure(&g.gpu.device, &g.config);
+                        g.window.request_redraw();
+                        Ok(())
+                    }
+                    _ => Ok(()),
+                };
+            }
+        };
+        let view = frame
+            .texture
+            .create_view(&wgpu::TextureViewDescriptor::default());
         self.draw_into(g, &mut encoder, &view, scenes.len(), &prepared);
         let last = self
             .opts
@@ -552,6 +585,7 @@ impl App {
         n_views: usize,
         prepared: &crate::overlay::Prepared,
     ) {
+        g.renderer.encode_shadows(encoder, &g.views[..n_views]);
         {
             let mut pass = g.targets.begin(encoder, target);
             for v in &g.views[..n_views] {

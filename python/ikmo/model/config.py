@@ -17,6 +17,7 @@ class ModelConfig:
     heads: int = 4
     ff_dim: int = 512
     dropout: float = 0.1
+    attention_dropout: float = 0.1  # dropout on attention weights (MDM: same as dropout)
     max_frames: int = 196
     text_encoder: str = "minilm"
     text_dim: int = 384
@@ -45,10 +46,11 @@ class ModelConfig:
 PRESETS: dict[str, ModelConfig] = {
     # The paper's (MDM/OmniControl) sizes.
     "paper": ModelConfig(latent_dim=512, layers=8, heads=4, ff_dim=1024, dropout=0.1),
-    # Trains on a 2-core CPU in hours; the shipped default uses it.
-    "cpu": ModelConfig(latent_dim=256, layers=4, heads=4, ff_dim=512, dropout=0.1),
+    # Trains on a 2-core CPU in hours; the shipped default uses it. No dropout on the attention
+    # weights: on CPU it forces the slow attention path (a random mask per head and pair).
+    "cpu": ModelConfig(latent_dim=256, layers=4, heads=4, ff_dim=512, dropout=0.1, attention_dropout=0.0),
     # For tests: seconds.
-    "tiny": ModelConfig(latent_dim=32, layers=2, heads=2, ff_dim=64, dropout=0.0),
+    "tiny": ModelConfig(latent_dim=32, layers=2, heads=2, ff_dim=64, dropout=0.0, attention_dropout=0.0),
 }
 
 

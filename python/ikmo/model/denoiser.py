@@ -49,7 +49,7 @@ class TimestepEmbedding(nn.Module):
 
 def make_encoder(cfg: ModelConfig) -> nn.ModuleList:
     """The stack of transformer layers (kept as a list so residuals can enter between layers)."""
-    return nn.ModuleList(
+    layers = nn.ModuleList(
         nn.TransformerEncoderLayer(
             d_model=cfg.latent_dim,
             nhead=cfg.heads,
@@ -60,6 +60,9 @@ def make_encoder(cfg: ModelConfig) -> nn.ModuleList:
         )
         for _ in range(cfg.layers)
     )
+    for layer in layers:
+        layer.self_attn.dropout = cfg.attention_dropout
+    return layers
 
 
 class MotionDenoiser(nn.Module):

@@ -29,10 +29,13 @@ class TrainConfig:
     control: dict[str, Any] = field(default_factory=dict)  # ControlConfig fields (control task)
     base: str = ""  # base checkpoint (control task)
     steps: int = 20000
+    stop_at: int = 0  # stop (resumably) once this step is reached; 0 = run all `steps`
     batch_size: int = 64
     lr: float = 1e-4  # the paper trains 1e-5 for far longer on a GPU
     weight_decay: float = 0.0
     warmup: int = 500
+    lr_schedule: str = "cosine"  # "constant" or "cosine" (decays to lr_final_ratio × lr at the last step)
+    lr_final_ratio: float = 0.1
     grad_clip: float = 1.0
     seed: int = 0
     num_workers: int = 2
@@ -50,6 +53,8 @@ class TrainConfig:
                 raise ConfigError(f"{name}: must be positive, got {getattr(self, name)}")
         if self.lr <= 0:
             raise ConfigError(f"lr: must be positive, got {self.lr}")
+        if self.lr_schedule not in ("constant", "cosine"):
+            raise ConfigError(f"lr_schedule: expected 'constant' or 'cosine', got {self.lr_schedule!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import time
 from contextlib import nullcontext
@@ -69,7 +70,13 @@ def _masked_mse(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) ->
 
 
 def _lr_at(cfg: TrainConfig, step: int) -> float:
-    return cfg.lr * min(1.0, (step + 1) / max(1, cfg.warmup))
+    """Linear warm-up, then constant or a cosine decay to ``lr_final_ratio × lr``."""
+    warm = min(1.0, (step + 1) / max(1, cfg.warmup))
+    if cfg.lr_schedule == "constant" or step < cfg.warmup:
+        return cfg.lr * warm
+    progress = min(1.0, (step - cfg.warmup) / max(1, cfg.steps - cfg.warmup))
+    floor = cfg.lr_final_ratio
+    return cfg.lr * (floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * progress)))
 
 
 def _build(cfg: TrainConfig, ds: MotionDataset, text_dim: int):
@@ -125,7 +132,7 @@ def train(cfg: TrainConfig, *, progress: bool = True) -> RunResult:
     if base is not None:
         base.to(device)
     trainable = [p for p in module.parameters() if p.requires_grad]
-    optimizer = torch.optim.AdamW(trainable, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    optimizer = torch.optim.AdamW(trainable, lr=cfg.lr, weight_decay=cfg.weight_decay, fused=device.type in ("cpu", "cuda"))
     start = 0
     last_dir = out / LAST
     if has_state(last_dir):
@@ -140,7 +147,8 @@ def train(cfg: TrainConfig, *, progress: bool = True) -> RunResult:
     wrapped = DistributedDataParallel(module) if sharding.world > 1 else module
 
     schedule = NoiseSchedule.named(model_cfg.noise_schedule, model_cfg.diffusion_steps)
-    batches = StepBatches(ds, cfg.batch_size, cfg.seed, sharding, start, cfg.steps)
+    end = min(cfg.steps, cfg.stop_at) if cfg.stop_at > 0 else cfg.steps
+    batches = StepBatches(ds, cfg.batch_size, cfg.seed, sharding, start, end)
     loader = torch.utils.data.DataLoader(
         batches, batch_size=None, shuffle=False, num_workers=cfg.num_workers, persistent_workers=False
     )
@@ -222,12 +230,13 @@ def train(cfg: TrainConfig, *, progress: bool = True) -> RunResult:
                 if tb is not None:
                     tb.add_scalar("loss", row["loss"], done)
                 _write_csv(log_path, log_rows)
-            if done % cfg.save_every == 0 or done == cfg.steps:
+            if done % cfg.save_every == 0 or done == end:
                 save(done, last_dir)
     bar.close()
     final = out / FINAL
-    if main:
+    if main and end == cfg.steps:
         Checkpoint.load(last_dir).save(final)  # the weights alone, without the optimizer state
+    if main:
         (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
         _plot_loss(log_rows, out / "loss.png", cfg.task)
         if tb is not None:

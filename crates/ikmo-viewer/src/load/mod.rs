@@ -198,10 +198,10 @@ fn float_array(path: &Path, name: &str, a: &Array) -> Result<Vec<f32>> {
 
 fn from_npy(path: &Path, a: &Array, opts: &LoadOptions) -> Result<Motion> {
     let values = float_array(path, "array", a)?;
-    let (t, joints, skel) = match a.shape.as_slice() {
-        &[t, j, 3] => (t, values, skeleton_for_joints(path, "array", j, opts)?),
-        &[1, t, j, 3] => (t, values, skeleton_for_joints(path, "array", j, opts)?),
-        &[t, d] => {
+    let (t, joints, skel) = match *a.shape.as_slice() {
+        [t, j, 3] => (t, values, skeleton_for_joints(path, "array", j, opts)?),
+        [1, t, j, 3] => (t, values, skeleton_for_joints(path, "array", j, opts)?),
+        [t, d] => {
             let skel = match &opts.skeleton {
                 Some(name) => skeleton_by_name(path, name)?,
                 None => [&ikmo_kin::HUMANML3D, &ikmo_kin::KIT]
@@ -472,20 +472,18 @@ fn from_bvh(
         .filter(|(_, e)| !**e)
         .map(|(n, _)| n.as_str())
         .collect();
-    let kind = if real
-        .iter()
-        .map(|s| s.to_ascii_lowercase())
-        .eq(ikmo_kin::HUMANML3D
-            .joint_names
-            .iter()
-            .map(|s| s.to_string()))
-    {
+    // Named like a known skeleton (in any order, as exporters walk the hierarchy depth
+    // first): draw it with that skeleton's proportions.
+    let mut names: Vec<String> = real.iter().map(|s| s.to_ascii_lowercase()).collect();
+    names.sort_unstable();
+    let same = |skel: &Skeleton| {
+        let mut want: Vec<&str> = skel.joint_names.to_vec();
+        want.sort_unstable();
+        names.iter().map(String::as_str).eq(want)
+    };
+    let kind = if same(&ikmo_kin::HUMANML3D) {
         SkeletonKind::HumanMl3d
-    } else if real
-        .iter()
-        .map(|s| s.to_ascii_lowercase())
-        .eq(ikmo_kin::KIT.joint_names.iter().map(|s| s.to_string()))
-    {
+    } else if same(&ikmo_kin::KIT) {
         SkeletonKind::Kit
     } else {
         SkeletonKind::Custom

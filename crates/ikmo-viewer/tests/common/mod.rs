@@ -8,7 +8,8 @@ use std::path::{Path, PathBuf};
 use glam::{Quat, Vec3};
 use ikmo_viewer::motion::{KeyPoses, Motion, SkeletonKind, Trajectory};
 
-/// Rest pose of the HumanML3D target skeleton with the arms lowered (metres, feet on the floor).
+/// Rest pose of the HumanML3D target skeleton (metres; arms hang down), with the head bone
+/// turned up (HumanML3D's rest direction for it points forward).
 pub fn rest_pose() -> Vec<Vec3> {
     let skel = &ikmo_kin::HUMANML3D;
     let offsets = skel.target_offsets.expect("HumanML3D ships target offsets");
@@ -18,6 +19,8 @@ pub fn rest_pose() -> Vec<Vec3> {
             j[i] = j[p] + Vec3::from(offsets[i]);
         }
     }
+    let len = Vec3::from(offsets[15]).length();
+    j[15] = j[12] + Vec3::new(0.0, 0.9, 0.3).normalize() * len;
     j
 }
 
@@ -37,10 +40,20 @@ pub fn walk(frames: usize, radius: f32) -> Vec<Vec3> {
     for t in 0..frames {
         let phase = t as f32 / 20.0 * std::f32::consts::TAU * 0.9;
         let mut j: Vec<Vec3> = rest.iter().map(|p| *p - Vec3::Y * lowest).collect();
-        // Arms down from the T-pose, then swinging against the legs.
+        // Arms swing against the legs, slightly away from the body.
         let swing = 0.45 * phase.sin();
-        rotate_chain(&mut j, &[18, 20], 16, Quat::from_rotation_x(swing) * Quat::from_rotation_z(-1.2));
-        rotate_chain(&mut j, &[19, 21], 17, Quat::from_rotation_x(-swing) * Quat::from_rotation_z(1.2));
+        rotate_chain(
+            &mut j,
+            &[18, 20],
+            16,
+            Quat::from_rotation_x(swing) * Quat::from_rotation_z(0.15),
+        );
+        rotate_chain(
+            &mut j,
+            &[19, 21],
+            17,
+            Quat::from_rotation_x(-swing) * Quat::from_rotation_z(-0.15),
+        );
         rotate_chain(&mut j, &[20], 18, Quat::from_rotation_x(-0.4));
         rotate_chain(&mut j, &[21], 19, Quat::from_rotation_x(-0.4));
         // Legs: thigh swing and knee bend.
@@ -54,7 +67,10 @@ pub fn walk(frames: usize, radius: f32) -> Vec<Vec3> {
         let s = t as f32 * speed;
         let (pos, heading) = if radius > 0.0 {
             let th = s / radius;
-            (Vec3::new(radius * th.sin(), 0.0, radius * (1.0 - th.cos())), th)
+            (
+                Vec3::new(radius * th.sin(), 0.0, radius * (1.0 - th.cos())),
+                th,
+            )
         } else {
             (Vec3::new(0.0, 0.0, s), 0.0)
         };
@@ -75,7 +91,9 @@ pub fn controlled_walk(frames: usize, radius: f32, keys: &[usize]) -> Motion {
     let joints = walk(frames, radius);
     let j = skel.n_joints();
     let traj = Trajectory {
-        points: (0..frames).map(|t| joints[t * j] + Vec3::new(0.05, 0.0, 0.0)).collect(),
+        points: (0..frames)
+            .map(|t| joints[t * j] + Vec3::new(0.05, 0.0, 0.0))
+            .collect(),
         mask: vec![true; frames],
     };
     let mut mask = vec![false; frames];
