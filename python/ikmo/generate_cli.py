@@ -33,7 +33,14 @@ def generate(
     from rich.console import Console
 
     from ikmo.errors import IkmoError
-    from ikmo.generate import build_spec, generate_motions, load_pipeline, options_from_flags, set_threads, write_outputs
+    from ikmo.generate import (
+        build_spec,
+        generate_motions,
+        load_pipeline,
+        options_from_flags,
+        set_threads,
+        write_outputs,
+    )
 
     console = Console(stderr=True, soft_wrap=True)
     try:

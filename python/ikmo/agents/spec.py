@@ -28,7 +28,7 @@ import itertools
 import json
 import re
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -142,7 +142,7 @@ class Provenance(BaseModel):
     inputs: list[str] = Field(default_factory=list, description="images, videos and pose files used")
     estimator: str | None = None
     notes: list[str] = Field(default_factory=list, description="decisions and warnings made while planning")
-    created: str = Field(default_factory=lambda: datetime.now(timezone.utc).isoformat(timespec="seconds"))
+    created: str = Field(default_factory=lambda: datetime.now(UTC).isoformat(timespec="seconds"))
 
 
 @dataclass

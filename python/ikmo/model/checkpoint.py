@@ -56,13 +56,14 @@ class Checkpoint:
     def kind(self) -> str:
         return "ikmo" if self.controlnet is not None else "base"
 
-    def save(self, path: str | Path, extra: dict[str, bytes] | None = None) -> Path:
+    def save(self, path: str | Path, extra: dict[str, bytes] | None = None, *, half: bool = False) -> Path:
         """Write to the folder ``path`` (replacing an older checkpoint there atomically);
-        ``extra`` files (name → bytes, e.g. a training state) are written into it too."""
+        ``extra`` files (name → bytes, e.g. a training state) are written into it too.
+        ``half`` stores the weights as float16 (half the size; loading restores float32)."""
         path = Path(path)
-        tensors = {f"denoiser.{k}": v.detach().contiguous() for k, v in self.denoiser.state_dict().items()}
+        tensors = _weights("denoiser", self.denoiser, half)
         if self.controlnet is not None:
-            tensors.update({f"controlnet.{k}": v.detach().contiguous() for k, v in self.controlnet.state_dict().items()})
+            tensors.update(_weights("controlnet", self.controlnet, half))
         tensors["stats.mean"] = self.mean.float().contiguous()
         tensors["stats.std"] = self.std.float().contiguous()
         config = {
@@ -88,20 +89,20 @@ class Checkpoint:
         shutil.rmtree(old, ignore_errors=True)
         return path
 
-    def add_variant(self, folder: str | Path, name: str, other: Checkpoint) -> Path:
+    def add_variant(self, folder: str | Path, name: str, other: Checkpoint, *, half: bool = False) -> Path:
         """Store ``other``'s ControlNet as variant ``name`` of the checkpoint at ``folder``
         (both must share this base)."""
         if other.controlnet is None or other.control_cfg is None:
             raise CheckpointError(f"variant {name!r}: the checkpoint has no ControlNet")
         mine, theirs = self.denoiser.state_dict(), other.denoiser.state_dict()
-        if mine.keys() != theirs.keys() or any(not torch.equal(mine[k], theirs[k]) for k in mine):
+        tol = 1e-3 if half else 0.0  # a half-precision copy of the base still counts as the same base
+        if mine.keys() != theirs.keys() or any(not torch.allclose(mine[k].float(), theirs[k].float(), atol=tol, rtol=tol) for k in mine):
             raise CheckpointError(f"variant {name!r}: it was trained on another base model")
         target = Path(folder) / "variants" / name
         tmp = target.with_name(f".{name}.partial")
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir(parents=True)
-        tensors = {f"controlnet.{k}": v.detach().contiguous() for k, v in other.controlnet.state_dict().items()}
-        save_file(tensors, str(tmp / WEIGHTS), metadata={"format": FORMAT})
+        save_file(_weights("controlnet", other.controlnet, half), str(tmp / WEIGHTS), metadata={"format": FORMAT})
         config = {"format": FORMAT, "version": VERSION, "kind": "variant", "control": other.control_cfg.to_dict(), "meta": other.meta}
         (tmp / CONFIG).write_text(json.dumps(config, indent=2))
         shutil.rmtree(target, ignore_errors=True)
@@ -177,8 +178,20 @@ class Checkpoint:
         return cls(base.model_cfg, base.denoiser, base.mean, base.std, control_cfg, net.eval(), meta)
 
 
+def _weights(prefix: str, module: torch.nn.Module, half: bool) -> dict[str, torch.Tensor]:
+    out = {}
+    for k, v in module.state_dict().items():
+        v = v.detach()
+        if half and v.is_floating_point():
+            v = v.half()
+        out[f"{prefix}.{k}"] = v.contiguous()
+    return out
+
+
 def _load_part(module: torch.nn.Module, tensors: dict[str, torch.Tensor], prefix: str, where: Path) -> None:
     part = {k[len(prefix) + 1 :]: v for k, v in tensors.items() if k.startswith(prefix + ".")}
+    expected_dtypes = {k: v.dtype for k, v in module.state_dict().items()}
+    part = {k: v.to(expected_dtypes[k]) if k in expected_dtypes and v.is_floating_point() else v for k, v in part.items()}
     expected = module.state_dict()
     missing = sorted(set(expected) - set(part))
     unexpected = sorted(set(part) - set(expected))

@@ -68,6 +68,29 @@ def control(
          batch_size=batch_size, lr=lr, seed=seed, num_workers=num_workers, save_every=save_every, bf16=bf16, device=device)
 
 
+@train_app.command("assemble")
+def assemble_cmd(
+    main: Path = typer.Argument(..., help="The trained IKMo checkpoint (dual ControlNet on its base)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Folder to write (e.g. python/ikmo/assets/default)."),
+    variant: list[str] = typer.Option([], "--variant", help="NAME=CHECKPOINT trained on the same base; repeatable."),
+    card: Path = typer.Option(None, "--card", help="Model card (Markdown) to include."),
+    full_precision: bool = typer.Option(False, "--fp32", help="Keep float32 weights (default: float16)."),
+) -> None:
+    """Package a trained model and its ablation variants into one checkpoint folder."""
+    from rich.console import Console
+
+    from ikmo.train.assemble import assemble, folder_size
+
+    pairs = {}
+    for item in variant:
+        name, sep, path = item.partition("=")
+        if not sep or not name or not path:
+            raise typer.BadParameter(f"--variant {item!r}: expected NAME=CHECKPOINT")
+        pairs[name] = path
+    folder = assemble(main, out, pairs, half=not full_precision, card=card)
+    Console().print(f"wrote {folder} ({folder_size(folder) / 1e6:.1f} MB; variants: {', '.join(pairs) or 'none'})")
+
+
 def _s(p: Path | None) -> str | None:
     return None if p is None else str(p)
 
