@@ -262,39 +262,24 @@ def _load_state(module: torch.nn.Module, state: dict[str, torch.Tensor], part: s
 
 def load_evaluator(path: str | os.PathLike[str], *, glove_dir: str | Path | None = None, load_words: bool = True) -> Evaluator:
     """An evaluator folder written by ``ikmo train evaluator``."""
-    from safetensors.torch import load_file
+    from ikmo.utils.weights import feature_stats, read_weights_folder
 
     folder = Path(path)
     if folder.is_file() and folder.suffix == ".tar":
         raise CheckpointError(f"{folder}: an original T2M checkpoint; load it with load_t2m (ikmo eval --t2m-evaluator)")
-    if not folder.is_dir():
+    if folder.exists() and not folder.is_dir():
         raise CheckpointError(f"{folder}: no such evaluator folder")
+    raw, tensors = read_weights_folder(
+        folder, config_name=CONFIG, weights_name=WEIGHTS, fmt=FORMAT, version=VERSION, what="evaluator"
+    )
     cfg_path, w_path = folder / CONFIG, folder / WEIGHTS
-    for p in (cfg_path, w_path):
-        if not p.is_file():
-            raise CheckpointError(f"{folder}: not an ikmo evaluator (missing {p.name})")
-    try:
-        raw = json.loads(cfg_path.read_text())
-    except json.JSONDecodeError as e:
-        raise CheckpointError(f"{cfg_path}: not valid JSON ({e})") from None
-    if raw.get("format") != FORMAT:
-        raise CheckpointError(f"{cfg_path}: format is {raw.get('format')!r}, expected {FORMAT!r}")
-    if raw.get("version", 0) > VERSION:
-        raise CheckpointError(f"{cfg_path}: version {raw['version']} is newer than this ikmo reads ({VERSION})")
     try:
         cfg = EvaluatorConfig.from_dict(raw["config"])
     except (KeyError, TypeError, ValueError) as e:
         raise CheckpointError(f"{cfg_path}: bad evaluator config: {e}") from None
-    try:
-        tensors = load_file(str(w_path))
-    except Exception as e:  # safetensors raises its own types
-        raise CheckpointError(f"{w_path}: cannot read safetensors ({e})") from None
-    if "stats.mean" not in tensors or "stats.std" not in tensors:
-        raise CheckpointError(f"{w_path}: missing the feature statistics (stats.mean/stats.std)")
-    ev = Evaluator.build(cfg, tensors["stats.mean"].numpy(), tensors["stats.std"].numpy(), kind="ikmo",
+    mean, std = feature_stats(tensors, cfg.feature_dim, w_path)
+    ev = Evaluator.build(cfg, mean.numpy(), std.numpy(), kind="ikmo",
                          dataset=raw.get("dataset", {}), source=str(folder), meta=raw.get("meta", {}))
-    if ev.mean.shape != (cfg.feature_dim,) or ev.std.shape != (cfg.feature_dim,):
-        raise CheckpointError(f"{w_path}: statistics have shape {ev.mean.shape}, expected ({cfg.feature_dim},)")
     for name, module in ev.modules().items():
         _load_state(module, {k[len(name) + 1 :]: v for k, v in tensors.items() if k.startswith(name + ".")}, name, w_path)
     if load_words:

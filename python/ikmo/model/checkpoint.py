@@ -29,6 +29,7 @@ from ikmo.model.config import ControlConfig, ModelConfig
 from ikmo.model.controlnet import MotionControlNet
 from ikmo.model.denoiser import MotionDenoiser
 from ikmo.skeleton import Skeleton, get_skeleton
+from ikmo.utils.weights import feature_stats, read_weights_folder
 
 FORMAT = "ikmo-checkpoint"
 VERSION = 1
@@ -123,40 +124,22 @@ class Checkpoint:
         folder = path.parent if path.suffix == ".safetensors" else path
         if variant is not None:
             return cls._load_variant(folder, variant, map_location)
+        config, tensors = read_weights_folder(
+            folder, config_name=CONFIG, weights_name=WEIGHTS, fmt=FORMAT, version=VERSION, what="checkpoint", device=map_location
+        )
         config_path, weights_path = folder / CONFIG, folder / WEIGHTS
-        if not folder.exists():
-            raise CheckpointError(f"{folder}: no such checkpoint")
-        for p in (config_path, weights_path):
-            if not p.is_file():
-                raise CheckpointError(f"{folder}: not an ikmo checkpoint (missing {p.name})")
-        try:
-            config = json.loads(config_path.read_text())
-        except json.JSONDecodeError as e:
-            raise CheckpointError(f"{config_path}: not valid JSON ({e})") from None
-        if config.get("format") != FORMAT:
-            raise CheckpointError(f"{config_path}: format is {config.get('format')!r}, expected {FORMAT!r}")
-        if config.get("version", 0) > VERSION:
-            raise CheckpointError(f"{config_path}: version {config['version']} is newer than this ikmo reads ({VERSION})")
         try:
             model_cfg = ModelConfig.from_dict(config["model"])
             control_cfg = ControlConfig.from_dict(config["control"]) if config.get("control") else None
         except (KeyError, TypeError, ValueError) as e:
             raise CheckpointError(f"{config_path}: bad model/control config: {e}") from None
-        try:
-            tensors = load_file(str(weights_path), device=map_location)
-        except Exception as e:  # safetensors raises its own error types
-            raise CheckpointError(f"{weights_path}: cannot read safetensors ({e})") from None
         denoiser = MotionDenoiser(model_cfg)
         _load_part(denoiser, tensors, "denoiser", weights_path)
         controlnet = None
         if control_cfg is not None:
             controlnet = MotionControlNet(model_cfg, control_cfg, get_skeleton(model_cfg.skeleton).n_joints)
             _load_part(controlnet, tensors, "controlnet", weights_path)
-        if "stats.mean" not in tensors or "stats.std" not in tensors:
-            raise CheckpointError(f"{weights_path}: missing the feature statistics (stats.mean/stats.std)")
-        mean, std = tensors["stats.mean"], tensors["stats.std"]
-        if mean.shape != (model_cfg.feature_dim,) or std.shape != (model_cfg.feature_dim,):
-            raise CheckpointError(f"{weights_path}: statistics have shape {tuple(mean.shape)}, expected ({model_cfg.feature_dim},)")
+        mean, std = feature_stats(tensors, model_cfg.feature_dim, weights_path)
         return cls(model_cfg, denoiser.eval(), mean, std, control_cfg, controlnet.eval() if controlnet else None, config.get("meta", {}))
 
 

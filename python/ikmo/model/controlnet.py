@@ -18,7 +18,7 @@ import torch
 from torch import nn
 
 from ikmo.model.config import ControlConfig, ModelConfig
-from ikmo.model.denoiser import MotionDenoiser
+from ikmo.model.denoiser import MotionDenoiser, condition_token, key_padding
 
 
 def zero_linear(dim: int) -> nn.Linear:
@@ -97,14 +97,10 @@ class MotionControlNet(nn.Module):
         text_keep: torch.Tensor | None = None,
     ) -> list[torch.Tensor]:
         """One residual ``[B, T+1, d]`` per base layer."""
-        b = x_t.shape[0]
         h = self.input_proj(x_t) + self.encode_controls(controls)  # (B, T, d)
-        text_emb = self.text_proj(text)
-        if text_keep is not None:
-            text_emb = text_emb * text_keep[:, None].to(text_emb.dtype)
-        cond = (self.time_embed(t) + text_emb).unsqueeze(1)
+        cond = condition_token(self.time_embed, self.text_proj, t, text, text_keep)
         h = self.positions(torch.cat([cond, h], dim=1))  # (B, T+1, d)
-        pad = torch.cat([torch.zeros(b, 1, dtype=torch.bool, device=x_t.device), ~frame_mask], dim=1)
+        pad = key_padding(frame_mask)
         out = []
         for layer, zero in zip(self.layers, self.zero_out, strict=True):
             h = layer(h, src_key_padding_mask=pad)

@@ -65,6 +65,22 @@ def make_encoder(cfg: ModelConfig) -> nn.ModuleList:
     return layers
 
 
+def condition_token(
+    time_embed: TimestepEmbedding, text_proj: nn.Linear, t: torch.Tensor, text: torch.Tensor, text_keep: torch.Tensor | None
+) -> torch.Tensor:
+    """``[B, 1, d]``: timestep + projected text, the text zeroed where ``text_keep`` is False (CFG)."""
+    text_emb = text_proj(text)
+    if text_keep is not None:
+        text_emb = text_emb * text_keep[:, None].to(text_emb.dtype)
+    return (time_embed(t) + text_emb).unsqueeze(1)
+
+
+def key_padding(frame_mask: torch.Tensor) -> torch.Tensor:
+    """Padding mask of the sequence ``[condition token, frames]`` (True = ignored)."""
+    b = frame_mask.shape[0]
+    return torch.cat([torch.zeros(b, 1, dtype=torch.bool, device=frame_mask.device), ~frame_mask], dim=1)
+
+
 class MotionDenoiser(nn.Module):
     """Predicts x0 from a noisy motion ``x_t [B, T, D]``, the step ``t [B]`` and text embeddings."""
 
@@ -79,13 +95,6 @@ class MotionDenoiser(nn.Module):
         self.layers = make_encoder(cfg)
         self.output_proj = nn.Linear(d, cfg.feature_dim)
 
-    def condition_token(self, t: torch.Tensor, text: torch.Tensor, text_keep: torch.Tensor | None) -> torch.Tensor:
-        """``[B, 1, d]``: timestep + text, the text zeroed where ``text_keep`` is False (CFG)."""
-        text_emb = self.text_proj(text)
-        if text_keep is not None:
-            text_emb = text_emb * text_keep[:, None].to(text_emb.dtype)
-        return (self.time_embed(t) + text_emb).unsqueeze(1)
-
     def forward(
         self,
         x_t: torch.Tensor,
@@ -98,15 +107,15 @@ class MotionDenoiser(nn.Module):
     ) -> torch.Tensor:
         """``x_t [B, T, D]``, ``t [B]``, ``text [B, text_dim]``, ``frame_mask [B, T]`` (True = real
         frame) → x0 ``[B, T, D]``. ``residuals``: one ``[B, T+1, d]`` tensor per layer."""
-        b, frames, _ = x_t.shape
+        frames = x_t.shape[1]
         if frames > self.cfg.max_frames:
             raise ValueError(f"x_t: {frames} frames exceed the model's max_frames {self.cfg.max_frames}")
         if residuals is not None and len(residuals) != len(self.layers):
             raise ValueError(f"residuals: expected {len(self.layers)}, got {len(residuals)}")
         h = self.input_proj(x_t)  # (B, T, d)
-        h = torch.cat([self.condition_token(t, text, text_keep), h], dim=1)  # (B, T+1, d)
+        h = torch.cat([condition_token(self.time_embed, self.text_proj, t, text, text_keep), h], dim=1)  # (B, T+1, d)
         h = self.positions(h)
-        pad = torch.cat([torch.zeros(b, 1, dtype=torch.bool, device=x_t.device), ~frame_mask], dim=1)
+        pad = key_padding(frame_mask)
         for i, layer in enumerate(self.layers):
             h = layer(h, src_key_padding_mask=pad)
             if residuals is not None:
