@@ -57,6 +57,22 @@ def _gguf() -> Path:
     return path
 
 
+def _warm_up(url: str, proc: subprocess.Popen, log_path: Path) -> None:
+    """One constrained completion before the tests: a llama.cpp build with CPU kernels this
+    machine cannot run answers /models but dies on the first token, and that should read as
+    a broken server build (with its log), not as a planner bug."""
+    body = {"model": "m", "messages": [{"role": "user", "content": "Reply with a JSON object."}], "max_tokens": 8,
+            "response_format": {"type": "json_object"}}  # fmt: skip
+    req = urllib.request.Request(f"{url}/chat/completions", data=json.dumps(body).encode(), headers={"Content-Type": "application/json"})
+    try:
+        with urllib.request.urlopen(req, timeout=120) as r:
+            json.load(r)
+    except OSError as e:
+        time.sleep(1)
+        pytest.fail(f"llama.cpp server failed its first completion ({e}; exit code {proc.poll()}); rebuild "
+                    f"llama-cpp-python with the portable flags in .ci/run. Log: {log_path.read_text()[-2000:]}")
+
+
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     if importlib.util.find_spec("llama_cpp") is None:
@@ -86,6 +102,7 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
                 if time.monotonic() > deadline:
                     pytest.fail("llama.cpp server did not start within 120 s")
                 time.sleep(0.5)
+        _warm_up(url, proc, log_path)
         yield url
     finally:
         proc.terminate()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import tomllib
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
@@ -92,6 +93,9 @@ def load_train_config(path: str | Path | None, **overrides: Any) -> TrainConfig:
         unknown = set(data) - known
         if unknown:
             raise ConfigError(f"{p}: unknown option(s) {sorted(unknown)}; known: {sorted(known)}")
+    for key in ("data", "out", "base"):  # ~ and $VARS in paths, so one file works on every machine
+        if isinstance(data.get(key), str):
+            data[key] = os.path.expandvars(os.path.expanduser(data[key]))
     try:
         return TrainConfig(**data).with_overrides(**overrides)
     except TypeError as e:

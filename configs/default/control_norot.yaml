@@ -1,0 +1,16 @@
+# The same ControlNet trained without pose rotations, shipped as variant "no-rotation" (the rotation study).
+task: control
+data: ${IKMO_CACHE}/data/open+bandai2
+base: runs/default/base/final
+out: runs/default/control_norot
+control: {mode: dual, pose_rotation_deg: 0.0}
+steps: 1000
+batch_size: 32
+lr: 0.0002
+warmup: 100
+lr_schedule: cosine
+bf16: true
+num_workers: 1
+save_every: 250
+log_every: 50
+seed: 0

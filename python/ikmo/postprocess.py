@@ -1,0 +1,113 @@
+"""Foot clean-up: pin feet that are in contact with the ground, re-solving the legs by
+two-bone inverse kinematics so the pelvis path (the controls) stays exactly where it is.
+
+Diffusion models predict foot-contact labels (feature dims 259:263) alongside the motion,
+but the recovered joints of a small model often let a planted foot drift. For each contact
+segment the foot is held at its mean position, blended in and out over a few frames; the
+knee moves to keep the thigh and shin lengths, in the plane the original knee chose.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ikmo.skeleton import HUMANML3D, Skeleton, resolve
+
+# HumanML3D legs: (hip, knee, ankle, toe) per side, and the contact feature of the ankle.
+LEGS = {"left": (1, 4, 7, 10), "right": (2, 5, 8, 11)}
+CONTACT_DIMS = {"left": (259, 260), "right": (261, 262)}  # ankle, toe contacts
+
+
+def contact_segments(contact: np.ndarray, min_frames: int = 2) -> list[tuple[int, int]]:
+    """``[start, stop)`` runs of True at least ``min_frames`` long."""
+    runs, start = [], None
+    for t, on in enumerate(np.append(contact, False)):
+        if on and start is None:
+            start = t
+        elif not on and start is not None:
+            if t - start >= min_frames:
+                runs.append((start, t))
+            start = None
+    return runs
+
+
+def two_bone_ik(hip: np.ndarray, knee: np.ndarray, ankle: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """New (knee, ankle) reaching ``target`` from ``hip`` with the original bone lengths, the
+    knee kept in the plane through the hip, the target and the original knee."""
+    a = np.linalg.norm(knee - hip)
+    b = np.linalg.norm(ankle - knee)
+    to_target = target - hip
+    d = float(np.linalg.norm(to_target))
+    if d < 1e-9 or a < 1e-9 or b < 1e-9:
+        return knee, ankle
+    d_clamped = float(np.clip(d, abs(a - b) + 1e-6, a + b - 1e-6))
+    u = to_target / d
+    pole = (knee - hip) - np.dot(knee - hip, u) * u
+    if np.linalg.norm(pole) < 1e-9:  # straight leg: bend forward
+        pole = np.array([0.0, 0.0, 1.0]) - np.dot([0.0, 0.0, 1.0], u) * u
+    w = pole / np.linalg.norm(pole)
+    cos_alpha = (a * a + d_clamped * d_clamped - b * b) / (2 * a * d_clamped)
+    alpha = np.arccos(np.clip(cos_alpha, -1.0, 1.0))
+    new_knee = hip + a * (np.cos(alpha) * u + np.sin(alpha) * w)
+    new_ankle = hip + u * d_clamped
+    return new_knee, new_ankle
+
+
+def planted_frames(joints: np.ndarray, toe: int, contact: np.ndarray | None, height: float, fps: float) -> np.ndarray:
+    """Frames where a foot is on the ground: predicted contact (when given) or a low, slow toe."""
+    low = joints[:, toe, 1] < height
+    speed = np.zeros(len(joints))
+    speed[1:] = np.linalg.norm(np.diff(joints[:, toe, [0, 2]], axis=0), axis=-1) * fps
+    slow = speed < 1.0
+    planted = low & slow
+    if contact is not None:
+        planted |= (contact > 0.5) & (joints[:, toe, 1] < 2 * height)
+    return planted
+
+
+def fix_foot_skating(
+    joints: np.ndarray,
+    contacts: np.ndarray | None = None,
+    *,
+    skeleton: str | Skeleton = HUMANML3D,
+    height: float = 0.05,
+    blend: int = 3,
+    min_frames: int = 2,
+) -> np.ndarray:
+    """Joints ``[T, 22, 3]`` with planted feet held still. ``contacts [T, 4]`` are the predicted
+    contact labels (left ankle, left toe, right ankle, right toe; > 0.5 = contact); a foot also
+    counts as planted when its toe is low and slow. The toe (the joint the foot-skating metric
+    watches) is pinned to its mean ground position over each contact segment by moving the
+    ankle with the foot's own offset and re-solving hip–knee–ankle; the pelvis never moves."""
+    skel = resolve(skeleton)
+    if skel.name != "humanml3d":
+        raise ValueError("foot clean-up supports the HumanML3D skeleton")
+    out = np.array(joints, dtype=np.float64, copy=True)
+    frames = out.shape[0]
+    for side, (hip, knee, ankle, toe) in LEGS.items():
+        contact = None
+        if contacts is not None:
+            dims = [d - 259 for d in CONTACT_DIMS[side]]
+            contact = np.maximum(contacts[:, dims[0]], contacts[:, dims[1]])
+        planted = planted_frames(out, toe, contact, height, skel.fps)
+        for start, stop in contact_segments(planted, min_frames):
+            anchor = out[start:stop, toe].mean(axis=0)
+            lo, hi = max(0, start - blend), min(frames, stop + blend)
+            for t in range(lo, hi):
+                if t < start:
+                    w = (t - lo + 1) / (start - lo + 1)
+                elif t >= stop:
+                    w = (hi - t) / (hi - stop + 1)
+                else:
+                    w = 1.0
+                toe_target = out[t, toe].copy()
+                toe_target[[0, 2]] = (1 - w) * toe_target[[0, 2]] + w * anchor[[0, 2]]
+                foot = out[t, toe] - out[t, ankle]
+                new_knee, new_ankle = two_bone_ik(out[t, hip], out[t, knee], out[t, ankle], toe_target - foot)
+                out[t, knee] = new_knee
+                out[t, ankle] = new_ankle
+                out[t, toe] = new_ankle + foot
+    return out.astype(np.float32)
+
+
+__all__ = ["contact_segments", "fix_foot_skating", "planted_frames", "two_bone_ik"]
