@@ -106,6 +106,7 @@ def test_cli_eval_writes_every_file_and_the_paper_tables(data, model, evaluator_
     ours = next(r for r in res["rows"] if r["method"] == "ours" and r["level"] == "mean")["metrics"]
     assert len(ours["traj_err_50"]["values"]) == 2 and ours["traj_err_50"]["ci95"] is not None
     assert ours["multimodality"]["mean"] > 0
+    assert 0 <= ours["skating_ratio_cleaned"]["mean"] <= ours["skating_ratio"]["mean"] + 0.05
     real = next(r for r in res["rows"] if r["method"] == "real" and r["level"] == "mean")["metrics"]
     assert real["avg_err"]["mean"] == pytest.approx(0, abs=1e-6) and real["pose_dist"]["mean"] == pytest.approx(0, abs=1e-6)
     md = (out / "results.md").read_text()

@@ -46,6 +46,7 @@ def test_generate_obeys_trajectory_and_keyframe(tiny_model, tmp_path) -> None:
     assert pose_err < 0.08
     assert (tmp_path / "walk.bvh").read_text().startswith("HIERARCHY")
     assert json.loads(json.dumps(m.meta))["steps"] == 20
+    assert m.meta["foot_cleanup"] is True
 
 
 def test_generate_writes_numbered_samples(tiny_model, tmp_path) -> None:

@@ -23,6 +23,7 @@ from ikmo.diffusion import GuidanceConfig
 from ikmo.model.checkpoint import Checkpoint
 from ikmo.motion_file import MotionFile
 from ikmo.pipeline import GenerationOptions, IKMoPipeline, default_checkpoint_path
+from ikmo.postprocess import fix_foot_skating
 from ikmo.utils.atomic import atomic_path
 
 
@@ -73,8 +74,11 @@ def generate_motions(
     *,
     samples: int = 1,
     options: GenerationOptions | None = None,
+    foot_cleanup: bool = True,
 ) -> list[MotionFile]:
-    """``samples`` motions for ``spec`` (seeds ``options.seed + i``), with their controls."""
+    """``samples`` motions for ``spec`` (seeds ``options.seed + i``), with their controls.
+    ``foot_cleanup`` pins planted feet (:func:`ikmo.postprocess.fix_foot_skating`) in the
+    joints; the stored features stay the model's own output."""
     opts = options or GenerationOptions()
     c = spec.to_controls()
     t = spec.length
@@ -85,6 +89,9 @@ def generate_motions(
     motions = []
     for i in range(samples):
         joints = gen.joints[i, :t]
+        cleaned = foot_cleanup and pipeline.skeleton.name == "humanml3d"
+        if cleaned:
+            joints = fix_foot_skating(joints, gen.features[i, :t, 259:263])
         placed = kin.align_pose(joints, c.poses, c.pose_mask, c.traj, c.traj_mask)
         meta = {
             "generator": "ikmo",
@@ -95,6 +102,7 @@ def generate_motions(
             "guidance_scale": opts.guidance_scale,
             "controlnet": opts.use_controlnet,
             "optimization": opts.optimization.to_dict() if opts.optimization is not None else None,
+            "foot_cleanup": cleaned,
             "seconds_per_motion": seconds / samples,
             "spec": spec.model_dump(mode="json"),
         }

@@ -26,6 +26,7 @@ def generate(
     tau: float = typer.Option(None, "--tau", help="Motion Optimization strength (default 20)."),
     controlnet: bool = typer.Option(True, "--controlnet/--no-controlnet", help="Use the Motion ControlNet."),
     optimization: bool = typer.Option(True, "--optimization/--no-optimization", help="Use Motion Optimization."),
+    foot_cleanup: bool = typer.Option(True, "--foot-cleanup/--no-foot-cleanup", help="Pin planted feet (two-bone IK); the pelvis path is untouched."),
     threads: int = typer.Option(0, "--threads", help="CPU threads (0: default)."),
     quiet: bool = typer.Option(False, "--quiet", "-q"),
 ) -> None:
@@ -55,7 +56,7 @@ def generate(
             steps=steps, guidance_scale=guidance_scale, seed=seed, controlnet=controlnet, optimization=optimization,
             tau=tau, objective=objective, progress=not quiet,
         )
-        motions = generate_motions(motion_spec, pipeline, samples=samples, options=options)
+        motions = generate_motions(motion_spec, pipeline, samples=samples, options=options, foot_cleanup=foot_cleanup)
         written = write_outputs(motions, out, bvh=bvh, glb=glb, png=png)
     except (IkmoError, ValueError, FileNotFoundError) as e:
         console.print(f"[bold red]error:[/] {e}")

@@ -36,6 +36,7 @@ class GuidanceConfig:
     late_t: int = 10
     scale_with_stride: bool = True
     anneal_late: bool = True  # in late steps, shrink the step linearly to zero so the iterates settle
+    density_scaled: bool = True  # every control pulls as hard however many there are (see density_scale)
     objective: str = "ikmo"  # "ikmo" (L_traj + L_pose with Align) or "joints" (OmniControl)
     backend: str = "auto"  # "auto", "rust" or "torch"
 
@@ -72,6 +73,27 @@ class MotionOptimization:
             keyframes = mask.sum(dim=1).max(dim=-1).values.clamp(min=1)  # [B], as OmniControl
             self._scale = (20.0 / keyframes.float()).view(-1, 1, 1)
 
+    def density_scale(self, feature_dim: int) -> torch.Tensor:
+        """``[B, T, D]`` preconditioner for the objective's gradient. The paper's losses are
+        means over the controlled frames, so one keyframe among 196 pulls 196x weaker than a
+        single one and dense controls are barely followed. Local dims (everything a pose
+        moves) are scaled by the number of pose keyframes; the root dims, whose effect on the
+        pelvis path accumulates over the following frames, by ``N_traj / (controlled frames
+        after this one)``: each velocity then moves by the mean error downstream, which keeps
+        dense trajectories as well conditioned as sparse ones. One control: all ones."""
+        if not hasattr(self, "_density"):
+            c = self.controls
+            tm = c.traj_mask.float()
+            n_traj = tm.sum(dim=1, keepdim=True).clamp(min=1)  # [B, 1]
+            after = tm.flip(1).cumsum(1).flip(1) - tm  # controlled frames strictly after each frame
+            root = n_traj / after.clamp(min=1)  # [B, T]
+            n_pose = c.pose_mask.float().sum(dim=1, keepdim=True).clamp(min=1)  # [B, 1]
+            scale = n_pose[..., None].expand(-1, tm.shape[1], feature_dim).clone()
+            scale[..., :3] = root[..., None]  # rotation and linear velocities accumulate
+            scale[..., 3] = n_traj  # the root height acts on its own frame only
+            self._density = scale
+        return self._density
+
     def iterations(self, t: int, stride: int) -> int:
         n = self.cfg.late_iters if t < self.cfg.late_t else self.cfg.early_iters
         return n * stride if self.cfg.scale_with_stride else n
@@ -84,6 +106,8 @@ class MotionOptimization:
                 x, self.mean, self.std, c.traj, c.traj_mask, c.poses, c.pose_mask, self.skeleton, backend=self.cfg.backend
             )
             self.last_losses = (res.l_traj, res.l_pose)
+            if self.cfg.density_scaled:
+                return res.grad * self.density_scale(x.shape[-1]).to(res.grad.device, res.grad.dtype)
             return res.grad
         loss, grad = kinematics.joint_loss_grad(x, self.mean, self.std, self._hint, self._mask, self.skeleton, backend=self.cfg.backend)
         self.last_losses = (loss, torch.zeros_like(loss))
@@ -115,6 +139,8 @@ class MotionOptimization:
                 self._np["hint"] = np.ascontiguousarray(self._hint.cpu().numpy(), dtype=np.float32)
                 self._np["mask"] = self._mask.cpu().numpy().astype(bool)
                 self._np["scale"] = self._scale.cpu().numpy().astype(np.float32)
+            if self.cfg.objective == "ikmo" and self.cfg.density_scaled:
+                self._np["density"] = np.ascontiguousarray(self.density_scale(mu.shape[-1]).cpu().numpy(), dtype=np.float32)
         a = self._np
         x = np.ascontiguousarray(mu.cpu().numpy(), dtype=np.float32)
         k = step.cpu().numpy().astype(np.float32)
@@ -126,6 +152,8 @@ class MotionOptimization:
                 l_traj, l_pose, _alpha, grad = _kin.guidance_loss_grad(
                     x, a["mean"], a["std"], a["traj"], a["traj_mask"], a["poses"], a["pose_mask"], name
                 )
+                if "density" in a:
+                    grad *= a["density"]
             else:
                 l_traj, grad = _kin.joint_loss_grad(x, a["mean"], a["std"], a["hint"], a["mask"], name)
                 grad *= a["scale"]

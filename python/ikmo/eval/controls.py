@@ -130,6 +130,19 @@ def foot_skating(joints: np.ndarray, lengths: list[int] | np.ndarray, skeleton: 
     return float(np.mean(kin.skating_ratio(joints, np.asarray(lengths), skeleton=skeleton)))
 
 
+def cleaned_foot_skating(joints: np.ndarray, features: list[np.ndarray], lengths: list[int], skeleton: Skeleton) -> float:
+    """The foot-skating ratio after ``ikmo generate``'s foot clean-up (what users get by
+    default), from the joints and the model's predicted contact labels; NaN off HumanML3D."""
+    from ikmo.postprocess import fix_foot_skating
+
+    if skeleton.name != "humanml3d":
+        return float("nan")
+    fixed = np.array(joints, copy=True)
+    for k, (f, n) in enumerate(zip(features, lengths, strict=True)):
+        fixed[k, :n] = fix_foot_skating(joints[k, :n], f[:n, 259:263])
+    return foot_skating(fixed, lengths, skeleton)
+
+
 def evaluate_controls(joints: np.ndarray, lengths: list[int], truth: Controls, skeleton: Skeleton) -> dict[str, float]:
     """Every control metric of generated ``joints [B, T, J, 3]`` against the real targets."""
     hint, mask = control_targets(joints, truth)

@@ -243,21 +243,9 @@ class Evaluator:
 
 
 def _load_state(module: torch.nn.Module, state: dict[str, torch.Tensor], part: str, where: Path) -> None:
-    expected = module.state_dict()
-    missing = sorted(set(expected) - set(state))
-    unexpected = sorted(set(state) - set(expected))
-    wrong = sorted(k for k in set(state) & set(expected) if tuple(state[k].shape) != tuple(expected[k].shape))
-    if missing or unexpected or wrong:
-        details = []
-        if missing:
-            details.append(f"missing {missing[:4]}")
-        if unexpected:
-            details.append(f"unexpected {unexpected[:4]}")
-        if wrong:
-            k = wrong[0]
-            details.append(f"{k} has shape {tuple(state[k].shape)}, expected {tuple(expected[k].shape)}")
-        raise CheckpointError(f"{where}: the {part} weights do not fit the evaluator architecture ({'; '.join(details)})")
-    module.load_state_dict({k: v.float() for k, v in state.items()})
+    from ikmo.utils.weights import load_checked
+
+    load_checked(module, state, where, f"the {part} weights do not fit the evaluator architecture")
 
 
 def load_evaluator(path: str | os.PathLike[str], *, glove_dir: str | Path | None = None, load_words: bool = True) -> Evaluator:

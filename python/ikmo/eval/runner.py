@@ -27,7 +27,7 @@ from ikmo.control import Controls
 from ikmo.data import layout
 from ikmo.errors import CheckpointError, DataError, MissingResourceError
 from ikmo.eval import metrics as M
-from ikmo.eval.controls import EvalControls, evaluate_controls, sample_eval_controls
+from ikmo.eval.controls import EvalControls, cleaned_foot_skating, evaluate_controls, sample_eval_controls
 from ikmo.eval.evaluator import Evaluator, dataset_fingerprint, fingerprint_key
 from ikmo.eval.protocol import EvalProtocol, Method
 from ikmo.paths import cache_dir
@@ -397,6 +397,7 @@ def evaluate(
                 emb = ev.embed_motions(feats, sample.lengths)
                 r = motion_metrics(emb, text_emb, reference, protocol, [protocol.seed, rep, li])
                 r.update(evaluate_controls(gen.joints[sl], sample.lengths, ecs[level][0].truth, skel))
+                r["skating_ratio_cleaned"] = cleaned_foot_skating(gen.joints[sl], feats, sample.lengths, skel)
                 levels_out[level] = r
             if m in mm_methods:
                 t0 = time.time()

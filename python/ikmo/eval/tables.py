@@ -31,6 +31,7 @@ COLUMNS: dict[str, tuple[str, str, int]] = {
     "diversity": ("Diversity →", "real", 3),
     "multimodality": ("MModality ↑", "up", 3),
     "skating_ratio": ("Foot skating ratio ↓", "down", 4),
+    "skating_ratio_cleaned": ("Foot skating, cleaned ↓", "down", 4),
     "traj_err_50": ("Traj.err. (50 cm) ↓", "down", 4),
     "loc_err_50": ("Loc.err. (50 cm) ↓", "down", 4),
     "traj_err_20": ("Traj.err. (20 cm) ↓", "down", 4),
@@ -150,7 +151,7 @@ TABLE3_KEYS = ["pose_dist"]
 TABLE4_KEYS = ["traj_err_50", "loc_err_50", "avg_err", "pose_dist"]
 TABLE5_KEYS = ["fid", "r_precision_top3", "diversity"]
 FULL_KEYS = ["fid", "r_precision_top1", "r_precision_top2", "r_precision_top3", "matching_score", "diversity",
-             "multimodality", "skating_ratio", "traj_err_20", "traj_err_50", "loc_err_20", "loc_err_50", "avg_err",
+             "multimodality", "skating_ratio", "skating_ratio_cleaned", "traj_err_20", "traj_err_50", "loc_err_20", "loc_err_50", "avg_err",
              "pose_dist", "pelvis_traj_err_50", "pelvis_avg_err"]
 LEVEL_KEYS = ["fid", "r_precision_top3", "skating_ratio", "traj_err_50", "loc_err_50", "avg_err", "pose_dist"]
 

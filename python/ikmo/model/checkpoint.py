@@ -29,7 +29,7 @@ from ikmo.model.config import ControlConfig, ModelConfig
 from ikmo.model.controlnet import MotionControlNet
 from ikmo.model.denoiser import MotionDenoiser
 from ikmo.skeleton import Skeleton, get_skeleton
-from ikmo.utils.weights import feature_stats, read_weights_folder
+from ikmo.utils.weights import feature_stats, load_checked, read_weights_folder
 
 FORMAT = "ikmo-checkpoint"
 VERSION = 1
@@ -173,20 +173,4 @@ def _weights(prefix: str, module: torch.nn.Module, half: bool) -> dict[str, torc
 
 def _load_part(module: torch.nn.Module, tensors: dict[str, torch.Tensor], prefix: str, where: Path) -> None:
     part = {k[len(prefix) + 1 :]: v for k, v in tensors.items() if k.startswith(prefix + ".")}
-    expected_dtypes = {k: v.dtype for k, v in module.state_dict().items()}
-    part = {k: v.to(expected_dtypes[k]) if k in expected_dtypes and v.is_floating_point() else v for k, v in part.items()}
-    expected = module.state_dict()
-    missing = sorted(set(expected) - set(part))
-    unexpected = sorted(set(part) - set(expected))
-    wrong = sorted(k for k in set(part) & set(expected) if part[k].shape != expected[k].shape)
-    if missing or unexpected or wrong:
-        details = []
-        if missing:
-            details.append(f"missing {missing[:4]}{'...' if len(missing) > 4 else ''}")
-        if unexpected:
-            details.append(f"unexpected {unexpected[:4]}{'...' if len(unexpected) > 4 else ''}")
-        if wrong:
-            k = wrong[0]
-            details.append(f"shape of {k} is {tuple(part[k].shape)}, expected {tuple(expected[k].shape)}")
-        raise CheckpointError(f"{where}: the {prefix} weights are of another architecture ({'; '.join(details)})")
-    module.load_state_dict(part)
+    load_checked(module, part, where, f"the {prefix} weights are of another architecture")

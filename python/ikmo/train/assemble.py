@@ -19,13 +19,24 @@ def assemble(main: str | Path, out: str | Path, variants: dict[str, str | Path] 
     card_text = Path(card).read_text() if card is not None else None
     if card_text is None and (out / "MODEL_CARD.md").is_file():
         card_text = (out / "MODEL_CARD.md").read_text()
-    ckpt.meta = {**ckpt.meta, "source": out.name}
+    ckpt.meta = {**ckpt.meta, "source": out.name, "data": portable_data_path(ckpt.meta.get("data", ""))}
     ckpt.save(out, half=half)
     for name, path in (variants or {}).items():
         ckpt.add_variant(out, name, Checkpoint.load(path), half=half)
     if card_text is not None:
         (out / "MODEL_CARD.md").write_text(card_text)
     return out
+
+
+def portable_data_path(recorded: str) -> str:
+    """A training folder under this machine's ikmo cache as ``$IKMO_CACHE/data/NAME``, so a
+    shipped checkpoint names its data without this machine's home directory (evaluation
+    looks the name up in the user's cache)."""
+    from ikmo.paths import cache_dir
+
+    if recorded and Path(recorded).resolve().parent == (cache_dir() / "data").resolve():
+        return f"$IKMO_CACHE/data/{Path(recorded).name}"
+    return recorded
 
 
 def folder_size(path: str | Path) -> int:

@@ -48,3 +48,24 @@ def feature_stats(tensors: dict[str, torch.Tensor], dim: int, where: Path) -> tu
     if mean.shape != (dim,) or std.shape != (dim,):
         raise CheckpointError(f"{where}: statistics have shape {tuple(mean.shape)}, expected ({dim},)")
     return mean.float(), std.float()
+
+
+def load_checked(module: torch.nn.Module, state: dict[str, torch.Tensor], where: Path, what: str) -> None:
+    """Load ``state`` into ``module`` after checking names and shapes, so a foreign or damaged
+    file fails with the tensor that does not fit (``what`` says which part of which file kind);
+    floating-point tensors are cast to the module's dtypes."""
+    expected = module.state_dict()
+    missing = sorted(set(expected) - set(state))
+    unexpected = sorted(set(state) - set(expected))
+    wrong = sorted(k for k in set(state) & set(expected) if tuple(state[k].shape) != tuple(expected[k].shape))
+    if missing or unexpected or wrong:
+        details = []
+        if missing:
+            details.append(f"missing {missing[:4]}{'...' if len(missing) > 4 else ''}")
+        if unexpected:
+            details.append(f"unexpected {unexpected[:4]}{'...' if len(unexpected) > 4 else ''}")
+        if wrong:
+            k = wrong[0]
+            details.append(f"{k} has shape {tuple(state[k].shape)}, expected {tuple(expected[k].shape)}")
+        raise CheckpointError(f"{where}: {what} ({'; '.join(details)})")
+    module.load_state_dict({k: v.to(expected[k].dtype) if v.is_floating_point() else v for k, v in state.items()})
