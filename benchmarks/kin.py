@@ -9,9 +9,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import statistics
-import time
-from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -19,17 +16,8 @@ from rich.console import Console
 from rich.table import Table
 
 from benchmarks.numpy_reference import control_rows, skating_ratio
+from benchmarks.timing import median_time
 from ikmo import _kin, kin, kinematics
-
-
-def median_time(fn: Callable[[], object], repeat: int) -> float:
-    fn()  # warm up
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
 
 
 def main() -> None:

@@ -12,10 +12,8 @@ writing included, since that is what a user waits for) and their ratio to the ma
 from __future__ import annotations
 
 import argparse
-import statistics
 import subprocess
 import tempfile
-import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -23,21 +21,13 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from benchmarks.timing import median_time
 from ikmo import viewer
 from ikmo.motion_file import MotionFile
 from ikmo.paths import shared_dir
 
 TARGET_S = 5.0
 
-
-def median_time(fn: Callable[[], object], repeat: int) -> float:
-    fn()  # warm up (page cache, shader cache)
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
 
 
 def motion_196() -> tuple[MotionFile, str]:

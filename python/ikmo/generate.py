@@ -91,7 +91,7 @@ def generate_motions(
         joints = gen.joints[i, :t]
         cleaned = foot_cleanup and pipeline.skeleton.name == "humanml3d"
         if cleaned:
-            joints = fix_foot_skating(joints, gen.features[i, :t, 259:263])
+            joints = fix_foot_skating(joints, gen.features[i, :t, pipeline.skeleton.slices.contacts])
         placed = kin.align_pose(joints, c.poses, c.pose_mask, c.traj, c.traj_mask)
         meta = {
             "generator": "ikmo",

@@ -15,7 +15,7 @@ from ikmo.skeleton import HUMANML3D, Skeleton, resolve
 
 # HumanML3D legs: (hip, knee, ankle, toe) per side, and the contact feature of the ankle.
 LEGS = {"left": (1, 4, 7, 10), "right": (2, 5, 8, 11)}
-CONTACT_DIMS = {"left": (259, 260), "right": (261, 262)}  # ankle, toe contacts
+CONTACT_COLUMNS = {"left": (0, 1), "right": (2, 3)}  # ankle, toe columns of the contact features
 
 
 def contact_segments(contact: np.ndarray, min_frames: int = 2) -> list[tuple[int, int]]:
@@ -87,8 +87,8 @@ def fix_foot_skating(
     for side, (hip, knee, ankle, toe) in LEGS.items():
         contact = None
         if contacts is not None:
-            dims = [d - 259 for d in CONTACT_DIMS[side]]
-            contact = np.maximum(contacts[:, dims[0]], contacts[:, dims[1]])
+            ankle_col, toe_col = CONTACT_COLUMNS[side]
+            contact = np.maximum(contacts[:, ankle_col], contacts[:, toe_col])
         planted = planted_frames(out, toe, contact, height, skel.fps)
         for start, stop in contact_segments(planted, min_frames):
             anchor = out[start:stop, toe].mean(axis=0)

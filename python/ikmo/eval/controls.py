@@ -30,6 +30,7 @@ import torch
 from ikmo import kin
 from ikmo.control import Controls, frames_for_level, random_rotation_matrices, rotate_poses
 from ikmo.errors import ShapeError
+from ikmo.postprocess import fix_foot_skating
 from ikmo.skeleton import Skeleton
 
 #: Names of the rows ``ikmo.kin.control_errors`` returns, in order.
@@ -133,13 +134,11 @@ def foot_skating(joints: np.ndarray, lengths: list[int] | np.ndarray, skeleton: 
 def cleaned_foot_skating(joints: np.ndarray, features: list[np.ndarray], lengths: list[int], skeleton: Skeleton) -> float:
     """The foot-skating ratio after ``ikmo generate``'s foot clean-up (what users get by
     default), from the joints and the model's predicted contact labels; NaN off HumanML3D."""
-    from ikmo.postprocess import fix_foot_skating
-
     if skeleton.name != "humanml3d":
         return float("nan")
     fixed = np.array(joints, copy=True)
     for k, (f, n) in enumerate(zip(features, lengths, strict=True)):
-        fixed[k, :n] = fix_foot_skating(joints[k, :n], f[:n, 259:263])
+        fixed[k, :n] = fix_foot_skating(joints[k, :n], f[:n, skeleton.slices.contacts])
     return foot_skating(fixed, lengths, skeleton)
 
 

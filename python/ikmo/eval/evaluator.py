@@ -21,7 +21,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import shutil
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -33,6 +32,7 @@ from ikmo.errors import CheckpointError, DataError, MissingResourceError, ShapeE
 from ikmo.eval.networks import MotionEncoderBiGRU, MovementConvEncoder, TextEncoderBiGRU
 from ikmo.eval.words import POS_TAGS, WordVectors, encode_tokens, load_word_vectors
 from ikmo.paths import assets_dir, cache_dir, shared_dir
+from ikmo.utils.atomic import atomic_folder
 
 FORMAT = "ikmo-evaluator"
 VERSION = 1
@@ -228,17 +228,9 @@ class Evaluator:
         tensors["stats.std"] = torch.from_numpy(self.std.copy())
         config = {"format": FORMAT, "version": VERSION, "config": self.cfg.to_dict(), "dataset": self.dataset,
                   "meta": {**self.meta, **(meta or {})}}
-        tmp = path.with_name(f".{path.name}.partial")
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir(parents=True)
-        save_file(tensors, str(tmp / WEIGHTS), metadata={"format": FORMAT})
-        (tmp / CONFIG).write_text(json.dumps(config, indent=2))
-        old = path.with_name(f".{path.name}.old")
-        if path.exists():
-            shutil.rmtree(old, ignore_errors=True)
-            os.replace(path, old)
-        os.replace(tmp, path)
-        shutil.rmtree(old, ignore_errors=True)
+        with atomic_folder(path) as tmp:
+            save_file(tensors, str(tmp / WEIGHTS), metadata={"format": FORMAT})
+            (tmp / CONFIG).write_text(json.dumps(config, indent=2))
         return path
 
 

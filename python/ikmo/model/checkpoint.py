@@ -15,8 +15,6 @@ only), so ablations share one base and one folder.
 from __future__ import annotations
 
 import json
-import os
-import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,6 +27,7 @@ from ikmo.model.config import ControlConfig, ModelConfig
 from ikmo.model.controlnet import MotionControlNet
 from ikmo.model.denoiser import MotionDenoiser
 from ikmo.skeleton import Skeleton, get_skeleton
+from ikmo.utils.atomic import atomic_folder
 from ikmo.utils.weights import feature_stats, load_checked, read_weights_folder
 
 FORMAT = "ikmo-checkpoint"
@@ -75,19 +74,11 @@ class Checkpoint:
             "control": self.control_cfg.to_dict() if self.control_cfg is not None else None,
             "meta": self.meta,
         }
-        tmp = path.with_name(f".{path.name}.partial")
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir(parents=True)
-        save_file(tensors, str(tmp / WEIGHTS), metadata={"format": FORMAT})
-        (tmp / CONFIG).write_text(json.dumps(config, indent=2))
-        for name, data in (extra or {}).items():
-            (tmp / name).write_bytes(data)
-        old = path.with_name(f".{path.name}.old")
-        if path.exists():
-            shutil.rmtree(old, ignore_errors=True)
-            os.replace(path, old)
-        os.replace(tmp, path)
-        shutil.rmtree(old, ignore_errors=True)
+        with atomic_folder(path) as tmp:
+            save_file(tensors, str(tmp / WEIGHTS), metadata={"format": FORMAT})
+            (tmp / CONFIG).write_text(json.dumps(config, indent=2))
+            for name, data in (extra or {}).items():
+                (tmp / name).write_bytes(data)
         return path
 
     def add_variant(self, folder: str | Path, name: str, other: Checkpoint, *, half: bool = False) -> Path:
@@ -100,14 +91,10 @@ class Checkpoint:
         if mine.keys() != theirs.keys() or any(not torch.allclose(mine[k].float(), theirs[k].float(), atol=tol, rtol=tol) for k in mine):
             raise CheckpointError(f"variant {name!r}: it was trained on another base model")
         target = Path(folder) / "variants" / name
-        tmp = target.with_name(f".{name}.partial")
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir(parents=True)
-        save_file(_weights("controlnet", other.controlnet, half), str(tmp / WEIGHTS), metadata={"format": FORMAT})
         config = {"format": FORMAT, "version": VERSION, "kind": "variant", "control": other.control_cfg.to_dict(), "meta": other.meta}
-        (tmp / CONFIG).write_text(json.dumps(config, indent=2))
-        shutil.rmtree(target, ignore_errors=True)
-        os.replace(tmp, target)
+        with atomic_folder(target) as tmp:
+            save_file(_weights("controlnet", other.controlnet, half), str(tmp / WEIGHTS), metadata={"format": FORMAT})
+            (tmp / CONFIG).write_text(json.dumps(config, indent=2))
         return target
 
     @staticmethod
