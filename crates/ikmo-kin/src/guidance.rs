@@ -85,35 +85,35 @@ fn check_controls(c: &Controls, batch: usize, frames: usize, n_joints: usize) ->
         "[B, T] of z",
         &[batch, frames],
     )?;
-    for ((b, t), &on) in c.traj_mask.indexed_iter() {
-        for k in 0..3 {
-            let v = c.traj[[b, t, k]];
-            if on && !v.is_finite() {
+    // Checked per sequence in parallel: a serial pass here cost as much as the kernel.
+    (0..batch).into_par_iter().try_for_each(|b| {
+        for t in 0..frames {
+            if c.traj_mask[[b, t]] {
+                for k in 0..3 {
+                    let v = c.traj[[b, t, k]];
+                    if !v.is_finite() {
+                        return Err(KinError::NonFinite {
+                            arg: "traj",
+                            index: vec![b, t, k],
+                            value: f64::from(v),
+                        });
+                    }
+                }
+            }
+            if !c.pose_mask[[b, t]] {
+                continue;
+            }
+            let pose = c.pose.slice(ndarray::s![b, t, .., ..]);
+            if let Some(((j, k), &v)) = pose.indexed_iter().find(|(_, v)| !v.is_finite()) {
                 return Err(KinError::NonFinite {
-                    arg: "traj",
-                    index: vec![b, t, k],
+                    arg: "pose",
+                    index: vec![b, t, j, k],
                     value: f64::from(v),
                 });
             }
         }
-    }
-    for ((b, t), &on) in c.pose_mask.indexed_iter() {
-        if !on {
-            continue;
-        }
-        for j in 0..n_joints {
-            for k in 0..3 {
-                let v = c.pose[[b, t, j, k]];
-                if !v.is_finite() {
-                    return Err(KinError::NonFinite {
-                        arg: "pose",
-                        index: vec![b, t, j, k],
-                        value: f64::from(v),
-                    });
-                }
-            }
-        }
-    }
+        Ok(())
+    })?;
     Ok(())
 }
 
@@ -149,9 +149,10 @@ struct Forward {
     joints: Vec<[f32; 3]>,
 }
 
-/// `recover_from_ric` of `x` (`[T, dim]` row-major), as in [`crate::recover_joints`].
-fn forward(x: &[f32], dim: usize, frames: usize, n_joints: usize) -> Forward {
-    let row = |t: usize| &x[t * dim..(t + 1) * dim];
+/// `recover_from_ric` of `x` (`[T, width]` row-major: the position dims of each frame), as
+/// in [`crate::recover_joints`].
+fn forward(x: &[f32], width: usize, frames: usize, n_joints: usize) -> Forward {
+    let row = |t: usize| &x[t * width..(t + 1) * width];
     let mut rot = vec![(1.0f32, 0.0f32); frames];
     let mut joints = vec![[0.0f32; 3]; frames * n_joints];
     let mut angle = 0.0f64;
@@ -179,17 +180,17 @@ fn forward(x: &[f32], dim: usize, frames: usize, n_joints: usize) -> Forward {
 }
 
 /// Back-propagates `g = ∂L/∂joints` (`[T * J]`) through `recover_from_ric`, adding `∂L/∂x`
-/// into `dx` (`[T, dim]`).
+/// into `dx` (`[T, D]`); `x` is `[T, width]` as in [`forward`].
 fn backward(
     x: &[f32],
-    dim: usize,
+    width: usize,
     frames: usize,
     n_joints: usize,
     fwd: &Forward,
     g: &[[f32; 3]],
     mut dx: ArrayViewMut2<f32>,
 ) {
-    let row = |t: usize| &x[t * dim..(t + 1) * dim];
+    let row = |t: usize| &x[t * width..(t + 1) * width];
     let mut suffix = [0.0f32; 2]; // Σ_{t' ≥ t} ∂L/∂root_xz(t')
     let mut heading = vec![0.0f32; frames]; // ∂L/∂a_t
     for t in (0..frames).rev() {
@@ -343,7 +344,8 @@ fn ikmo_loss(
     (l_traj as f32, l_pose as f32, alpha as f32)
 }
 
-/// De-normalises the position dims of sequence `b` of `z`, failing on NaN/inf.
+/// De-normalises the position dims (the first `used`) of sequence `b` of `z` into a
+/// `[T, used]` row-major buffer, failing on NaN/inf.
 fn denormalise(
     b: usize,
     zb: ArrayView2<f32>,
@@ -352,18 +354,27 @@ fn denormalise(
     used: usize,
 ) -> Result<Vec<f32>> {
     let (frames, dim) = zb.dim();
-    let mut x = vec![0.0f32; frames * dim];
-    for t in 0..frames {
-        for d in 0..used {
-            let v = zb[[t, d]];
-            if !v.is_finite() {
-                return Err(KinError::NonFinite {
-                    arg: "z",
-                    index: vec![b, t, d],
-                    value: f64::from(v),
-                });
-            }
-            x[t * dim + d] = v * std[d] + mean[d];
+    let zb = zb.as_standard_layout();
+    let z = zb.as_slice().expect("standard layout is contiguous");
+    let (mean, std) = (mean.to_vec(), std.to_vec());
+    let mut x = vec![0.0f32; frames * used];
+    for (t, out) in x.chunks_exact_mut(used).enumerate() {
+        let zt = &z[t * dim..t * dim + used];
+        let mut finite = true;
+        for (((o, &v), &m), &s) in out.iter_mut().zip(zt).zip(&mean).zip(&std) {
+            *o = v * s + m;
+            finite &= v.is_finite();
+        }
+        if !finite {
+            let d = zt
+                .iter()
+                .position(|v| !v.is_finite())
+                .expect("a non-finite value");
+            return Err(KinError::NonFinite {
+                arg: "z",
+                index: vec![b, t, d],
+                value: f64::from(zt[d]),
+            });
         }
     }
     Ok(x)
@@ -417,14 +428,14 @@ where
         .enumerate()
         .map(|(b, (mut gz, zb))| -> Result<(f32, f32, f32)> {
             let x = denormalise(b, zb, &mean, &std, used)?;
-            let fwd = forward(&x, dim, frames, n_joints);
+            let fwd = forward(&x, used, frames, n_joints);
             let mut g = vec![[0.0f32; 3]; frames * n_joints];
             let losses = loss(b, &fwd, &mut g);
-            backward(&x, dim, frames, n_joints, &fwd, &g, gz.view_mut());
+            backward(&x, used, frames, n_joints, &fwd, &g, gz.view_mut());
+            let std_used = std.slice(ndarray::s![..used]);
             for mut row in gz.outer_iter_mut() {
-                for d in 0..used {
-                    row[d] *= std[d];
-                }
+                let mut head = row.slice_mut(ndarray::s![..used]);
+                head *= &std_used;
             }
             Ok(losses)
         })

@@ -61,7 +61,7 @@ pub fn skating_ratio(
             got: frames,
         });
     }
-    let unit = f64::from(skel.units_per_metre);
+    let inv_unit = 1.0 / f64::from(skel.units_per_metre);
     let ratios: Vec<f64> = joints
         .axis_iter(Axis(0))
         .into_par_iter()
@@ -69,44 +69,43 @@ pub fn skating_ratio(
         .map(|(b, seq)| {
             let len = lengths.map_or(frames, |l| l[b]);
             let steps = len - 1;
-            // Gather both feet once: [t][foot] = (x, y, z) in metres.
             let seq = seq.as_standard_layout();
             let data = seq.as_slice().expect("standard layout is contiguous");
-            let feet: Vec<[[f64; 3]; 2]> = data
-                .chunks_exact(3 * n_joints)
-                .take(len)
-                .map(|frame| {
-                    skel.skating_feet.map(|f| {
-                        let p = &frame[3 * f..3 * f + 3];
-                        [
-                            f64::from(p[0]) / unit,
-                            f64::from(p[1]) / unit,
-                            f64::from(p[2]) / unit,
-                        ]
-                    })
-                })
-                .collect();
-            let mut speed = vec![[0.0f64; 2]; steps];
-            for (t, s) in speed.iter_mut().enumerate() {
-                for k in 0..2 {
-                    let dx = feet[t + 1][k][0] - feet[t][k][0];
-                    let dz = feet[t + 1][k][2] - feet[t][k][2];
-                    s[k] = (dx * dx + dz * dz).sqrt() * SKATE_FPS;
+            // Per foot: grounded flags per frame and horizontal speed per transition, the
+            // speeds zero-padded by half a window on both sides so every window sums a fixed
+            // five terms (adding the zeros first leaves each sum bit-identical to the clipped
+            // one). The counting is branch-free: random contacts defeat branch prediction.
+            let half = SKATE_WINDOW / 2;
+            let mut low = [vec![false; len], vec![false; len]];
+            let mut speed = [
+                vec![0.0f64; steps + 2 * half],
+                vec![0.0f64; steps + 2 * half],
+            ];
+            for k in 0..2 {
+                let col = 3 * skel.skating_feet[k];
+                let at = |t: usize| &data[t * 3 * n_joints + col..t * 3 * n_joints + col + 3];
+                let mut prev = at(0);
+                low[k][0] = f64::from(prev[1]) * inv_unit < SKATE_HEIGHT;
+                for t in 0..steps {
+                    let next = at(t + 1);
+                    let dx = (f64::from(next[0]) - f64::from(prev[0])) * inv_unit;
+                    let dz = (f64::from(next[2]) - f64::from(prev[2])) * inv_unit;
+                    speed[k][t + half] = (dx * dx + dz * dz).sqrt() * SKATE_FPS;
+                    low[k][t + 1] = f64::from(next[1]) * inv_unit < SKATE_HEIGHT;
+                    prev = next;
                 }
             }
-            let half = SKATE_WINDOW / 2;
             let mut count = 0usize;
             for t in 0..steps {
-                let lo = t.saturating_sub(half);
-                let hi = (t + half).min(steps - 1);
-                let skates = (0..2).any(|k| {
-                    let grounded = feet[t][k][1] < SKATE_HEIGHT && feet[t + 1][k][1] < SKATE_HEIGHT;
-                    grounded && speed[t][k] > SKATE_SPEED && {
-                        let mean =
-                            speed[lo..=hi].iter().map(|s| s[k]).sum::<f64>() / SKATE_WINDOW as f64;
-                        mean > SKATE_SPEED
-                    }
-                });
+                let mut skates = false;
+                for k in 0..2 {
+                    let w: &[f64; SKATE_WINDOW] = speed[k][t..t + SKATE_WINDOW]
+                        .try_into()
+                        .expect("the padding holds a whole window");
+                    let mean = w.iter().sum::<f64>() / SKATE_WINDOW as f64;
+                    skates |=
+                        low[k][t] & low[k][t + 1] & (w[half] > SKATE_SPEED) & (mean > SKATE_SPEED);
+                }
                 count += usize::from(skates);
             }
             count as f64 / steps as f64
@@ -152,9 +151,10 @@ pub fn control_errors(
                 target.as_slice().expect("contiguous"),
             );
             let (mut count, mut over02, mut over05, mut sum) = (0usize, 0usize, 0usize, 0.0f64);
-            let mut visit = |t: usize, j: usize| {
+            // `entry` is the flat index `t * J + j` of a controlled joint-frame.
+            let mut visit = |entry: usize| {
                 let mut d2 = 0.0;
-                let e = 3 * (t * n_joints + j);
+                let e = 3 * entry;
                 for k in 0..3 {
                     let d = f64::from(seq[e + k] - target[e + k]) / unit;
                     d2 += d * d;
@@ -166,14 +166,25 @@ pub fn control_errors(
                 over05 += usize::from(d > 0.5);
             };
             if let Some(flat) = on.as_slice() {
-                for (e, _) in flat.iter().enumerate().filter(|(_, &m)| m) {
-                    visit(e / n_joints, e % n_joints);
+                // Eight mask bytes per word: most words of a sparse mask are skipped at once,
+                // and set entries are found by bit tricks instead of a mispredicted branch each.
+                let mut chunks = flat.chunks_exact(8);
+                for (w, chunk) in chunks.by_ref().enumerate() {
+                    let mut word = u64::from_le_bytes(std::array::from_fn(|i| u8::from(chunk[i])));
+                    while word != 0 {
+                        visit(8 * w + (word.trailing_zeros() / 8) as usize);
+                        word &= word - 1;
+                    }
+                }
+                let base = flat.len() - chunks.remainder().len();
+                for (i, _) in chunks.remainder().iter().enumerate().filter(|(_, &m)| m) {
+                    visit(base + i);
                 }
             } else {
                 for t in 0..frames {
                     for j in 0..n_joints {
                         if on[[t, j]] {
-                            visit(t, j);
+                            visit(t * n_joints + j);
                         }
                     }
                 }
