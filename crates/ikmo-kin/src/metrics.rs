@@ -137,7 +137,9 @@ pub fn control_errors(
         "joints[..., :3]",
         &joints.shape()[..3],
     )?;
-    let unit = f64::from(skel.units_per_metre);
+    // Distances in f32, as the protocol's numpy loops compute them on float32 joints (the
+    // thresholds then compare exactly as there); the mean is summed in f64.
+    let inv_unit = 1.0 / skel.units_per_metre;
     let (frames, n_joints) = (joints.shape()[1], joints.shape()[2]);
     let rows: Vec<[f64; 5]> = (0..joints.shape()[0])
         .into_par_iter()
@@ -153,15 +155,15 @@ pub fn control_errors(
             let (mut count, mut over02, mut over05, mut sum) = (0usize, 0usize, 0usize, 0.0f64);
             // `entry` is the flat index `t * J + j` of a controlled joint-frame.
             let mut visit = |entry: usize| {
-                let mut d2 = 0.0;
+                let mut d2 = 0.0f32;
                 let e = 3 * entry;
                 for k in 0..3 {
-                    let d = f64::from(seq[e + k] - target[e + k]) / unit;
+                    let d = (seq[e + k] - target[e + k]) * inv_unit;
                     d2 += d * d;
                 }
                 let d = d2.sqrt();
                 count += 1;
-                sum += d;
+                sum += f64::from(d);
                 over02 += usize::from(d > 0.2);
                 over05 += usize::from(d > 0.5);
             };
