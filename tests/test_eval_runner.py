@@ -19,7 +19,7 @@ from ikmo.eval.protocol import EvalProtocol, select_methods
 from ikmo.eval.runner import draw_sample, evaluate
 from tests.test_eval_fixtures import make_class_dataset, train_tiny_models
 
-FAST = {"scale_with_stride": False, "early_iters": 2, "late_iters": 20}
+FAST = {"scale_with_stride": False, "early_iters": 2, "late_iters": 20, "final_iters": 20}
 
 
 @pytest.fixture(autouse=True)

@@ -84,3 +84,50 @@ def test_a_single_keyframe_is_reached(setup) -> None:
     start = _final_losses(setup, GuidanceConfig(tau=0.0), [30], [30])
     end = _final_losses(setup, GuidanceConfig(late_iters=50), [30], [30])
     assert end[0] < 0.2 * start[0] and end[1] < 0.5 * start[1], (start, end)
+
+
+@pytest.mark.parametrize("objective", ["ikmo", "joints"])
+@pytest.mark.parametrize("t", [500, 5])  # an early step, and a late annealed one
+def test_the_fused_rust_loop_takes_the_same_steps_as_the_torch_loop(setup, objective, t) -> None:
+    """``ikmo_kin::descend`` runs the inner loop in one call; it must follow the iterates of
+    the reference loop (one torch-twin gradient per step) step for step."""
+    mean, std, target, start = setup
+    controls = _controls(target, [3, 17, 30, 47], [10, 30])
+    x0 = start + 0.3 * torch.randn(start.shape, generator=torch.Generator().manual_seed(0))
+    var = torch.tensor([0.02])
+    out = {}
+    for backend in ("rust", "torch"):
+        # OmniControl's summed loss takes much larger steps: a smaller τ keeps them stable.
+        tau = 20.0 if objective == "ikmo" else 1.0
+        cfg = GuidanceConfig(objective=objective, tau=tau, early_iters=7, late_iters=9, min_variance=0.01, backend=backend)
+        mo = MotionOptimization(cfg, controls, mean, std, HUMANML3D)
+        out[backend] = (mo(x0.clone(), var, t), mo.last_losses)
+    moved = (out["torch"][0] - x0).abs().max()
+    assert moved > 1e-3  # the steps did something
+    np.testing.assert_allclose(out["rust"][0].numpy(), out["torch"][0].numpy(), atol=1e-4 * float(moved) + 1e-6)
+    for a, b in zip(out["rust"][1], out["torch"][1], strict=True):
+        np.testing.assert_allclose(a.numpy(), b.numpy(), rtol=1e-4, atol=1e-6)
+
+
+def test_the_fused_loop_rejects_a_step_of_the_wrong_shape(setup) -> None:
+    from ikmo import _kin
+
+    mean, std, target, start = setup
+    c = _controls(target, [3], [10])
+    z = start.numpy().copy()
+    args = (mean.numpy(), std.numpy(), c.traj.numpy(), c.traj_mask.numpy(), c.poses.numpy(), c.pose_mask.numpy(), "humanml3d")
+    with pytest.raises(ValueError, match="step"):
+        _kin.guidance_descend(z, *args, np.ones(2, np.float32), None, 3, False)
+    with pytest.raises(ValueError, match="precondition"):
+        _kin.guidance_descend(z, *args, np.ones(1, np.float32), np.ones((1, 5, 263), np.float32), 3, False)
+    np.testing.assert_array_equal(z, start.numpy())  # nothing was changed
+
+
+def test_the_rotational_velocity_takes_damped_steps(setup) -> None:
+    mean, std, target, _ = setup
+    mo = MotionOptimization(GuidanceConfig(rotation_scale=0.1), _controls(target, [5, 20], [20]), mean, std, HUMANML3D)
+    p, d = mo.preconditioner(263), mo.density_scale(263)
+    torch.testing.assert_close(p[..., 0], 0.1 * d[..., 0])
+    torch.testing.assert_close(p[..., 1:], d[..., 1:])
+    plain = MotionOptimization(GuidanceConfig(rotation_scale=1.0, density_scaled=False), _controls(target, [5], [5]), mean, std, HUMANML3D)
+    assert plain.preconditioner(263) is None  # all ones: the kernel skips it

@@ -142,14 +142,15 @@ class IKMoPipeline:
 
         scheduler = DiffusionScheduler(self.schedule, eta=opts.eta)
         timesteps = scheduler.set_timesteps(opts.steps)
-        stride = max(1, round(self.schedule.steps / len(timesteps)))
+        schedule = timesteps.tolist()
         generator = torch.Generator().manual_seed(opts.seed)
         x = scheduler.init_noise((b, frames, cfg.feature_dim), generator).to(self.device)
-        for t in tqdm(timesteps.tolist(), desc="sampling", disable=not opts.progress, leave=False):
+        for i, t in enumerate(tqdm(schedule, desc="sampling", disable=not opts.progress, leave=False)):
             x0 = self.predict_x0(x, t, text, frame_mask, control_inputs, opts.guidance_scale)
+            t_next = schedule[i + 1] if i + 1 < len(schedule) else -1
 
-            def hook(mean: torch.Tensor, var: torch.Tensor, t: int = t) -> torch.Tensor:
-                return guide(mean, var, t, stride) if guide is not None else mean
+            def hook(mean: torch.Tensor, var: torch.Tensor, t: int = t, t_next: int = t_next) -> torch.Tensor:
+                return guide(mean, var, t, t_next) if guide is not None else mean
 
             out = scheduler.step(x0, t, x, generator=generator, mean_hook=hook)
             x = out.prev_sample

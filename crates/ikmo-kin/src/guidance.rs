@@ -13,7 +13,8 @@
 //! root-relative positions.
 
 use ndarray::{
-    Array1, Array3, ArrayView1, ArrayView2, ArrayView3, ArrayView4, ArrayViewMut2, Axis,
+    Array1, Array3, ArrayView1, ArrayView2, ArrayView3, ArrayView4, ArrayViewMut2, ArrayViewMut3,
+    Axis,
 };
 use rayon::prelude::*;
 
@@ -406,6 +407,29 @@ fn check_stats(
 /// Per-sequence loss terms `(first, second, weight)` of a loss front-end.
 type Terms = (f32, f32, f32);
 
+/// Loss terms of one de-normalised sequence `x` (`[T, used]`) and `∂L/∂x` written into `dx`
+/// (`[T, used]`; the other dims of the features get no gradient).
+fn sequence_grad<F>(
+    b: usize,
+    x: &[f32],
+    used: usize,
+    n_joints: usize,
+    loss: &F,
+    dx: &mut [f32],
+) -> Terms
+where
+    F: Fn(usize, &Forward, &mut [[f32; 3]]) -> Terms,
+{
+    let frames = x.len() / used;
+    let fwd = forward(x, used, frames, n_joints);
+    let mut g = vec![[0.0f32; 3]; frames * n_joints];
+    let terms = loss(b, &fwd, &mut g);
+    dx.fill(0.0);
+    let dx = ArrayViewMut2::from_shape((frames, used), dx).expect("dx holds [T, used]");
+    backward(x, used, frames, n_joints, &fwd, &g, dx);
+    terms
+}
+
 /// Runs `loss` on every sequence in parallel and back-propagates its joint gradient to `z`.
 fn batched<F>(
     z: ArrayView3<f32>,
@@ -421,23 +445,21 @@ where
     let used = skel.layout().position_dims();
     let n_joints = skel.n_joints();
     let mut grad = Array3::<f32>::zeros((batch, frames, dim));
-    let results: Vec<(f32, f32, f32)> = grad
+    let results: Vec<Terms> = grad
         .axis_iter_mut(Axis(0))
         .into_par_iter()
         .zip(z.axis_iter(Axis(0)).into_par_iter())
         .enumerate()
-        .map(|(b, (mut gz, zb))| -> Result<(f32, f32, f32)> {
+        .map(|(b, (mut gz, zb))| -> Result<Terms> {
             let x = denormalise(b, zb, &mean, &std, used)?;
-            let fwd = forward(&x, used, frames, n_joints);
-            let mut g = vec![[0.0f32; 3]; frames * n_joints];
-            let losses = loss(b, &fwd, &mut g);
-            backward(&x, used, frames, n_joints, &fwd, &g, gz.view_mut());
-            let std_used = std.slice(ndarray::s![..used]);
-            for mut row in gz.outer_iter_mut() {
-                let mut head = row.slice_mut(ndarray::s![..used]);
-                head *= &std_used;
+            let mut dx = vec![0.0f32; frames * used];
+            let terms = sequence_grad(b, &x, used, n_joints, &loss, &mut dx);
+            for (mut row, dxt) in gz.outer_iter_mut().zip(dx.chunks_exact(used)) {
+                for d in 0..used {
+                    row[d] = dxt[d] * std[d];
+                }
             }
-            Ok(losses)
+            Ok(terms)
         })
         .collect::<Result<_>>()?;
     Ok((results, grad))
@@ -487,7 +509,23 @@ pub fn joint_loss_grad(
 ) -> Result<(Array1<f32>, Array3<f32>)> {
     check_stats(&z, &mean, &std, skel)?;
     let (batch, frames, _) = z.dim();
-    let n_joints = skel.n_joints();
+    check_joint_targets(hint, mask, batch, frames, skel.n_joints())?;
+    let (results, grad) = batched(z, mean, std, skel, |b, fwd, g| {
+        joints_loss(b, fwd, skel, hint, mask, g)
+    })?;
+    Ok((
+        Array1::from(results.iter().map(|r| r.0).collect::<Vec<_>>()),
+        grad,
+    ))
+}
+
+fn check_joint_targets(
+    hint: ArrayView4<f32>,
+    mask: ArrayView3<bool>,
+    batch: usize,
+    frames: usize,
+    n_joints: usize,
+) -> Result<()> {
     check_same(
         "hint",
         hint.shape(),
@@ -512,32 +550,281 @@ pub fn joint_loss_grad(
             }
         }
     }
+    Ok(())
+}
+
+/// OmniControl's loss of one sequence and `∂L/∂joints`; returns `(L, 0, 0)`.
+fn joints_loss(
+    b: usize,
+    fwd: &Forward,
+    skel: &Skeleton,
+    hint: ArrayView4<f32>,
+    mask: ArrayView3<bool>,
+    g: &mut [[f32; 3]],
+) -> Terms {
+    let n_joints = skel.n_joints();
     let unit = skel.units_per_metre;
-    let (results, grad) = batched(z, mean, std, skel, |b, fwd, g| {
-        let mut total = 0.0f64;
-        for t in 0..frames {
-            for j in 0..n_joints {
-                if !mask[[b, t, j]] {
-                    continue;
-                }
-                let p = fwd.joints[t * n_joints + j];
-                let d = [
-                    (p[0] - hint[[b, t, j, 0]]) / unit,
-                    (p[1] - hint[[b, t, j, 1]]) / unit,
-                    (p[2] - hint[[b, t, j, 2]]) / unit,
-                ];
-                let n = dot3(d, d).sqrt();
-                total += f64::from(n);
-                if n > 0.0 {
-                    g[t * n_joints + j] = [d[0] / n / unit, d[1] / n / unit, d[2] / n / unit];
+    let mut total = 0.0f64;
+    for t in 0..fwd.rot.len() {
+        for j in 0..n_joints {
+            if !mask[[b, t, j]] {
+                continue;
+            }
+            let p = fwd.joints[t * n_joints + j];
+            let d = [
+                (p[0] - hint[[b, t, j, 0]]) / unit,
+                (p[1] - hint[[b, t, j, 1]]) / unit,
+                (p[2] - hint[[b, t, j, 2]]) / unit,
+            ];
+            let n = dot3(d, d).sqrt();
+            total += f64::from(n);
+            if n > 0.0 {
+                g[t * n_joints + j] = [d[0] / n / unit, d[1] / n / unit, d[2] / n / unit];
+            }
+        }
+    }
+    (total as f32, 0.0, 0.0)
+}
+
+/// What [`descend`] minimises.
+#[derive(Debug, Clone, Copy)]
+pub enum Objective<'a> {
+    /// IKMo's `α L_traj + (1−α) L_pose` (see [`guidance_loss_grad`]).
+    Ikmo(Controls<'a>),
+    /// OmniControl's joint loss (see [`joint_loss_grad`]) toward `hint` `[B, T, J, 3]`
+    /// where `mask` `[B, T, J]` is set.
+    Joints {
+        /// Global joint targets.
+        hint: ArrayView4<'a, f32>,
+        /// Which joint-frames are controlled.
+        mask: ArrayView3<'a, bool>,
+    },
+}
+
+impl Objective<'_> {
+    /// Whether frame `t` of sequence `b` carries any control, and a whole-body one (a
+    /// keyframe pose; for the joint objective, a target for any joint but the pelvis).
+    fn frame_controls(&self, b: usize, t: usize) -> (bool, bool) {
+        match self {
+            Objective::Ikmo(c) => (
+                c.traj_mask[[b, t]] || c.pose_mask[[b, t]],
+                c.pose_mask[[b, t]],
+            ),
+            Objective::Joints { mask, .. } => {
+                let m = mask.slice(ndarray::s![b, t, ..]);
+                (m.iter().any(|&v| v), m.iter().skip(1).any(|&v| v))
+            }
+        }
+    }
+}
+
+/// Step sizes and schedule of [`descend`].
+#[derive(Debug, Clone, Copy)]
+pub struct Descent<'a> {
+    /// Step size per sequence `[B]`.
+    pub step: ArrayView1<'a, f32>,
+    /// Optional diagonal preconditioner `[B, T, D]` multiplying the gradient.
+    pub precondition: Option<ArrayView3<'a, f32>>,
+    /// Gradient steps.
+    pub iters: usize,
+    /// Shrink the step linearly from `step` toward zero over the iterations.
+    pub anneal: bool,
+    /// Spread each frame's update over its neighbours with a Gaussian of this width in
+    /// frames (0: off); see [`TemporalSmoothing`].
+    pub smooth_frames: f32,
+}
+
+/// Feature dims `0..3` of both layouts: the root's rotational and linear (x/z) velocity.
+pub const ROOT_VELOCITY_DIMS: usize = 3;
+/// Feature dim of the root height in both layouts; the joint positions follow it.
+const ROOT_HEIGHT_DIM: usize = 3;
+
+/// Temporal smoothing of a `[T, D]` update: `u'(t) = Σ_s w(t−s) u(s) / max(1, Σ_s w(t−s) m(s))`
+/// with `w(d) = exp(−d²/2σ²)` (peak 1, cut at 3σ) and `m` the frames whose controls move
+/// those dims (any control for the root height, keyframes for the joint positions). A lone
+/// keyframe's own frame keeps its full update and its neighbours follow with decaying
+/// weight, so the motion bends toward the target instead of popping at that one frame;
+/// dividing by the smoothed count of controls keeps dense controls from summing their
+/// neighbours' updates into a larger step. The root velocities are not smoothed: their
+/// gradient already sums the errors of every later frame (a ramp, not a pop).
+#[derive(Debug, Clone)]
+pub struct TemporalSmoothing {
+    weights: Vec<f32>,
+    height_norm: Vec<f32>,
+    local_norm: Vec<f32>,
+}
+
+impl TemporalSmoothing {
+    /// The smoothing for a sequence whose frames carry any control (`controlled`) and a
+    /// keyframe pose (`keyframes`), one flag per frame each.
+    #[must_use]
+    pub fn new(sigma: f32, controlled: &[bool], keyframes: &[bool]) -> Self {
+        let radius = (3.0 * sigma).ceil() as usize;
+        let weights: Vec<f32> = (0..=radius)
+            .map(|d| (-(d as f32).powi(2) / (2.0 * sigma * sigma)).exp())
+            .collect();
+        let norm = |marked: &[bool]| -> Vec<f32> {
+            let frames = marked.len();
+            (0..frames)
+                .map(|t| {
+                    let lo = t.saturating_sub(radius);
+                    let hi = (t + radius).min(frames - 1);
+                    let count: f32 = (lo..=hi)
+                        .filter(|&s| marked[s])
+                        .map(|s| weights[t.abs_diff(s)])
+                        .sum();
+                    1.0 / count.max(1.0)
+                })
+                .collect()
+        };
+        Self {
+            height_norm: norm(controlled),
+            local_norm: norm(keyframes),
+            weights,
+        }
+    }
+
+    /// Smooths `u` (`[T, width]` row-major) along time into `out`.
+    pub fn apply(&self, u: &[f32], width: usize, out: &mut [f32]) {
+        let frames = self.local_norm.len();
+        let radius = self.weights.len() - 1;
+        out.fill(0.0);
+        for (dst, src) in out.chunks_exact_mut(width).zip(u.chunks_exact(width)) {
+            dst[..ROOT_VELOCITY_DIMS].copy_from_slice(&src[..ROOT_VELOCITY_DIMS]);
+        }
+        for s in 0..frames {
+            let src = &u[s * width + ROOT_HEIGHT_DIM..(s + 1) * width];
+            if src.iter().all(|&v| v == 0.0) {
+                continue; // most frames of sparse controls carry no update
+            }
+            let lo = s.saturating_sub(radius);
+            let hi = (s + radius).min(frames - 1);
+            for t in lo..=hi {
+                let w = self.weights[t.abs_diff(s)];
+                let dst = &mut out[t * width + ROOT_HEIGHT_DIM..(t + 1) * width];
+                dst[0] += w * self.height_norm[t] * src[0];
+                let wl = w * self.local_norm[t];
+                for (o, &v) in dst[1..].iter_mut().zip(&src[1..]) {
+                    *o += wl * v;
                 }
             }
         }
-        (total as f32, 0.0, 0.0)
-    })?;
+    }
+}
+
+/// Runs `iters` steps of (preconditioned) gradient descent on `z` in place:
+/// `z ← z − k_i · P ⊙ ∂L/∂z` with `k_i = step_b · (1 − i/iters)` when annealing, else
+/// `step_b`. The same iterates as calling [`guidance_loss_grad`] or [`joint_loss_grad`] in a
+/// loop, but each sequence stays on one thread with its data in cache, nothing is allocated
+/// per step and only the position dims (the only ones with gradient) are touched: Motion
+/// Optimization runs thousands of steps per sample. Returns the per-sequence loss terms
+/// `(first, second)` at the last iterate evaluated (before its update); for the joint
+/// objective the second is zero.
+///
+/// # Errors
+/// As [`guidance_loss_grad`]/[`joint_loss_grad`]; also for a `step` that is not `[B]` or a
+/// preconditioner that is not shaped like `z`, and for NaN/inf in either.
+pub fn descend(
+    mut z: ArrayViewMut3<f32>,
+    mean: ArrayView1<f32>,
+    std: ArrayView1<f32>,
+    objective: &Objective,
+    skel: &Skeleton,
+    descent: &Descent,
+) -> Result<(Array1<f32>, Array1<f32>)> {
+    check_stats(&z.view(), &mean, &std, skel)?;
+    let (batch, frames, _) = z.dim();
+    let n_joints = skel.n_joints();
+    match objective {
+        Objective::Ikmo(c) => check_controls(c, batch, frames, n_joints)?,
+        Objective::Joints { hint, mask } => {
+            check_joint_targets(*hint, *mask, batch, frames, n_joints)?
+        }
+    }
+    check_same("step", descent.step.shape(), "[B] of z", &[batch])?;
+    if let Some((b, &v)) = descent.step.indexed_iter().find(|(_, v)| !v.is_finite()) {
+        return Err(KinError::NonFinite {
+            arg: "step",
+            index: vec![b],
+            value: f64::from(v),
+        });
+    }
+    if let Some(p) = descent.precondition {
+        check_same("precondition", p.shape(), "z", z.shape())?;
+        if let Some(((b, t, d), &v)) = p.indexed_iter().find(|(_, v)| !v.is_finite()) {
+            return Err(KinError::NonFinite {
+                arg: "precondition",
+                index: vec![b, t, d],
+                value: f64::from(v),
+            });
+        }
+    }
+    if !(descent.smooth_frames.is_finite() && descent.smooth_frames >= 0.0) {
+        return Err(KinError::Shape {
+            arg: "smooth_frames",
+            expected: "a finite width >= 0 (frames)".into(),
+            got: format!("{}", descent.smooth_frames),
+        });
+    }
+    let used = skel.layout().position_dims();
+    let std_used = std.slice(ndarray::s![..used]).to_vec();
+    let loss = |b: usize, fwd: &Forward, g: &mut [[f32; 3]]| match objective {
+        Objective::Ikmo(c) => ikmo_loss(b, fwd, skel, c, g),
+        Objective::Joints { hint, mask } => joints_loss(b, fwd, skel, *hint, *mask, g),
+    };
+    let terms: Vec<Terms> = z
+        .axis_iter_mut(Axis(0))
+        .into_par_iter()
+        .enumerate()
+        .map(|(b, mut zb)| -> Result<Terms> {
+            let mut dx = vec![0.0f32; frames * used];
+            let mut smoothed = vec![0.0f32; frames * used];
+            let mut terms = (0.0, 0.0, 0.0);
+            let precondition = descent.precondition.map(|p| p.index_axis_move(Axis(0), b));
+            let smoothing = (descent.smooth_frames > 0.0).then(|| {
+                let (controlled, keyframes): (Vec<bool>, Vec<bool>) =
+                    (0..frames).map(|t| objective.frame_controls(b, t)).unzip();
+                TemporalSmoothing::new(descent.smooth_frames, &controlled, &keyframes)
+            });
+            for i in 0..descent.iters {
+                let x = denormalise(b, zb.view(), &mean, &std, used)?;
+                terms = sequence_grad(b, &x, used, n_joints, &loss, &mut dx);
+                // As numpy computes `step * (1 - i/iters)`: the factor in f64, rounded once.
+                let factor = if descent.anneal {
+                    (1.0 - i as f64 / descent.iters as f64) as f32
+                } else {
+                    1.0
+                };
+                let k = descent.step[b] * factor;
+                for (t, dxt) in dx.chunks_exact_mut(used).enumerate() {
+                    for d in 0..used {
+                        let mut g = dxt[d] * std_used[d];
+                        if let Some(p) = &precondition {
+                            g *= p[[t, d]];
+                        }
+                        dxt[d] = g;
+                    }
+                }
+                let update = match &smoothing {
+                    Some(sm) => {
+                        sm.apply(&dx, used, &mut smoothed);
+                        &smoothed
+                    }
+                    None => &dx,
+                };
+                for (t, ut) in update.chunks_exact(used).enumerate() {
+                    let mut row = zb.row_mut(t);
+                    for d in 0..used {
+                        row[d] -= k * ut[d];
+                    }
+                }
+            }
+            Ok(terms)
+        })
+        .collect::<Result<_>>()?;
     Ok((
-        Array1::from(results.iter().map(|r| r.0).collect::<Vec<_>>()),
-        grad,
+        terms.iter().map(|t| t.0).collect(),
+        terms.iter().map(|t| t.1).collect(),
     ))
 }
 
@@ -653,6 +940,65 @@ mod tests {
             .slice(ndarray::s![.., .., 67..])
             .iter()
             .all(|&v| v == 0.0));
+    }
+
+    #[test]
+    fn descend_takes_the_steps_of_a_gradient_loop() {
+        let (b, t) = (2, 12);
+        let z0 = random((b, t, 263), 4);
+        let traj = random((b, t, 3), 5);
+        let pose = random((b, t, 66), 6)
+            .into_shape_with_order((b, t, 22, 3))
+            .unwrap();
+        let traj_mask = Array2::from_shape_fn((b, t), |(bi, ti)| (ti + bi) % 4 == 0);
+        let pose_mask = Array2::from_shape_fn((b, t), |(bi, ti)| (ti + bi) % 5 == 2);
+        let c = Controls {
+            traj: traj.view(),
+            traj_mask: traj_mask.view(),
+            pose: pose.view(),
+            pose_mask: pose_mask.view(),
+        };
+        let mean = Array1::<f32>::from_elem(263, 0.1);
+        let std = Array1::<f32>::from_elem(263, 0.5);
+        let pre = random((b, t, 263), 7).mapv(|v| v + 1.0);
+        let step = Array1::from(vec![0.3f32, 0.1]);
+        let iters = 6;
+        let mut looped = z0.clone();
+        for i in 0..iters {
+            let out =
+                guidance_loss_grad(looped.view(), mean.view(), std.view(), &c, &HUMANML3D).unwrap();
+            let factor = (1.0 - i as f64 / iters as f64) as f32;
+            for ((bi, ti, d), v) in looped.indexed_iter_mut() {
+                *v -= step[bi] * factor * (out.grad[[bi, ti, d]] * pre[[bi, ti, d]]);
+            }
+        }
+        let mut fused = z0.clone();
+        let descent = Descent {
+            step: step.view(),
+            precondition: Some(pre.view()),
+            iters,
+            anneal: true,
+            smooth_frames: 0.0,
+        };
+        descend(
+            fused.view_mut(),
+            mean.view(),
+            std.view(),
+            &Objective::Ikmo(c),
+            &HUMANML3D,
+            &descent,
+        )
+        .unwrap();
+        let worst = fused
+            .iter()
+            .zip(&looped)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(worst < 1e-6, "fused and looped iterates differ by {worst}");
+        assert!(
+            fused.iter().zip(&z0).any(|(a, b)| a != b),
+            "the descent moved nothing"
+        );
     }
 
     #[test]

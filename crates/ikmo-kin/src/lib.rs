@@ -36,7 +36,10 @@ mod python;
 
 pub use align::{align_offset, align_pose};
 pub use error::{KinError, Result};
-pub use guidance::{adaptive_alpha, guidance_loss_grad, joint_loss_grad, Controls, GuidanceOutput};
+pub use guidance::{
+    adaptive_alpha, descend, guidance_loss_grad, joint_loss_grad, Controls, Descent,
+    GuidanceOutput, Objective,
+};
 pub use metrics::{control_errors, pose_dist, skating_ratio};
 pub use process::{features_from_joints, process_sequence, ProcessOptions};
 pub use recover::recover_joints;

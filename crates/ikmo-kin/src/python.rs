@@ -4,7 +4,7 @@
 
 use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyArray3, PyArray4, PyReadonlyArray1, PyReadonlyArray2,
-    PyReadonlyArray3, PyReadonlyArray4,
+    PyReadonlyArray3, PyReadonlyArray4, PyReadwriteArray3,
 };
 use pyo3::create_exception;
 use pyo3::exceptions::PyValueError;
@@ -12,7 +12,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::error::KinError;
-use crate::guidance::Controls;
+use crate::guidance::{Controls, Descent, Objective};
 use crate::process::ProcessOptions;
 use crate::skeleton::Skeleton;
 
@@ -190,6 +190,8 @@ fn pose_dist<'py>(
 
 type FeaturesAndJoints<'py> = (Bound<'py, PyArray3<f64>>, Bound<'py, PyArray4<f64>>);
 type LossAndGrad<'py> = (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray3<f32>>);
+/// `(first [B], second [B])` loss terms.
+type LossPair<'py> = (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>);
 
 type GuidanceArrays<'py> = (
     Bound<'py, PyArray1<f32>>,
@@ -256,6 +258,87 @@ fn joint_loss_grad<'py>(
     Ok((loss.into_pyarray(py), grad.into_pyarray(py)))
 }
 
+/// `iters` steps of gradient descent on `z` in place (see `guidance::descend`) toward IKMo's
+/// objective; returns `(l_traj [B], l_pose [B])` at the last iterate evaluated.
+#[pyfunction]
+#[pyo3(signature = (z, mean, std, traj, traj_mask, pose, pose_mask, skeleton_name, step, precondition, iters, anneal, smooth_frames=0.0))]
+#[allow(clippy::too_many_arguments)]
+fn guidance_descend<'py>(
+    py: Python<'py>,
+    mut z: PyReadwriteArray3<'py, f32>,
+    mean: PyReadonlyArray1<'py, f32>,
+    std: PyReadonlyArray1<'py, f32>,
+    traj: PyReadonlyArray3<'py, f32>,
+    traj_mask: PyReadonlyArray2<'py, bool>,
+    pose: PyReadonlyArray4<'py, f32>,
+    pose_mask: PyReadonlyArray2<'py, bool>,
+    skeleton_name: &str,
+    step: PyReadonlyArray1<'py, f32>,
+    precondition: Option<PyReadonlyArray3<'py, f32>>,
+    iters: usize,
+    anneal: bool,
+    smooth_frames: f32,
+) -> PyResult<LossPair<'py>> {
+    let skel = skeleton(skeleton_name)?;
+    let objective = Objective::Ikmo(Controls {
+        traj: traj.as_array(),
+        traj_mask: traj_mask.as_array(),
+        pose: pose.as_array(),
+        pose_mask: pose_mask.as_array(),
+    });
+    let descent = Descent {
+        step: step.as_array(),
+        precondition: precondition.as_ref().map(|p| p.as_array()),
+        iters,
+        anneal,
+        smooth_frames,
+    };
+    let (mv, sv) = (mean.as_array(), std.as_array());
+    let zv = z.as_array_mut();
+    let (first, second) = py
+        .detach(|| crate::guidance::descend(zv, mv, sv, &objective, skel, &descent))
+        .map_err(to_py)?;
+    Ok((first.into_pyarray(py), second.into_pyarray(py)))
+}
+
+/// `iters` steps of gradient descent on `z` in place toward OmniControl's joint objective;
+/// returns the loss `[B]` at the last iterate evaluated.
+#[pyfunction]
+#[pyo3(signature = (z, mean, std, hint, mask, skeleton_name, step, iters, anneal, smooth_frames=0.0))]
+#[allow(clippy::too_many_arguments)]
+fn joint_descend<'py>(
+    py: Python<'py>,
+    mut z: PyReadwriteArray3<'py, f32>,
+    mean: PyReadonlyArray1<'py, f32>,
+    std: PyReadonlyArray1<'py, f32>,
+    hint: PyReadonlyArray4<'py, f32>,
+    mask: PyReadonlyArray3<'py, bool>,
+    skeleton_name: &str,
+    step: PyReadonlyArray1<'py, f32>,
+    iters: usize,
+    anneal: bool,
+    smooth_frames: f32,
+) -> PyResult<Bound<'py, PyArray1<f32>>> {
+    let skel = skeleton(skeleton_name)?;
+    let objective = Objective::Joints {
+        hint: hint.as_array(),
+        mask: mask.as_array(),
+    };
+    let descent = Descent {
+        step: step.as_array(),
+        precondition: None,
+        iters,
+        anneal,
+        smooth_frames,
+    };
+    let (mv, sv) = (mean.as_array(), std.as_array());
+    let zv = z.as_array_mut();
+    let (loss, _) = py
+        .detach(|| crate::guidance::descend(zv, mv, sv, &objective, skel, &descent))
+        .map_err(to_py)?;
+    Ok(loss.into_pyarray(py))
+}
+
 /// Number of rayon worker threads the kernels use.
 #[pyfunction]
 fn num_threads() -> usize {
@@ -275,6 +358,8 @@ fn _kin(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(pose_dist, m)?)?;
     m.add_function(wrap_pyfunction!(guidance_loss_grad, m)?)?;
     m.add_function(wrap_pyfunction!(joint_loss_grad, m)?)?;
+    m.add_function(wrap_pyfunction!(guidance_descend, m)?)?;
+    m.add_function(wrap_pyfunction!(joint_descend, m)?)?;
     m.add_function(wrap_pyfunction!(num_threads, m)?)?;
     Ok(())
 }

@@ -2,11 +2,21 @@
 controls, where OmniControl applies its spatial guidance.
 
 At each reverse step the posterior mean μ is moved ``n`` times by
-``μ ← μ − τ · max(σ², σ²_min) · ∇_μ [α L_traj(μ) + (1 − α) L_pose(μ)]``, with the adaptive
-α of the paper and the gradient from the Rust kernel on CPU (the torch twin elsewhere).
-Late steps (original t < ``late_t``) get ``late_iters`` iterations instead of
-``early_iters``; with a respaced chain each step covers ``stride = T/K`` original steps, so
-iterations are scaled by the stride to keep the total guidance comparable.
+``μ ← μ − τ · max(σ², σ²_min) · S(P ⊙ ∇_μ [α L_traj(μ) + (1 − α) L_pose(μ)])``, with the
+adaptive α of the paper and the gradient from the Rust kernel on CPU (the torch twin
+elsewhere). Three additions over the paper's plain step make it reach its targets without
+breaking the motion:
+
+* ``P`` (:meth:`MotionOptimization.preconditioner`): the losses are means, so each control's
+  pull is scaled back up by the number of controls (:meth:`~MotionOptimization.density_scale`),
+  and the root's rotational velocity is damped (a turn early on swings every later frame).
+* ``S`` (``smooth_frames``): each frame's update is spread over its neighbours with a Gaussian,
+  so a keyframe bends the motion toward it instead of making that one frame pop.
+* The schedule: late steps (original t < ``late_t``) get ``late_iters`` iterations instead of
+  ``early_iters``; a step of a respaced chain runs the iterations of all the original steps
+  it spans, and the last step (t = 0, after the last denoiser call) is a refinement of
+  ``final_iters`` iterations at the floor step ``τσ²_min``, annealed to zero. Every sampler
+  therefore ends with the same refinement, which is what makes 10, 100 and 1000 steps agree.
 
 The single-mechanism baseline (``objective="joints"``) uses OmniControl's loss instead: the
 summed distance of the controlled joints to global targets (pelvis on trajectory frames,
@@ -15,6 +25,7 @@ every joint on keyframes), scaled by ``20 / max keyframes`` as OmniControl does.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -30,24 +41,34 @@ class GuidanceConfig:
     """Strength and schedule of Motion Optimization."""
 
     tau: float = 20.0
-    min_variance: float = 0.01
+    min_variance: float = 0.1  # the late steps' step τσ²_min: enough for the refinement to reach its targets
     early_iters: int = 10
     late_iters: int = 500
     late_t: int = 10
+    final_iters: int = 5000  # the last step (t = 0): a refinement after the last denoiser call
     scale_with_stride: bool = True
     anneal_late: bool = True  # in late steps, shrink the step linearly to zero so the iterates settle
     density_scaled: bool = True  # every control pulls as hard however many there are (see density_scale)
+    rotation_scale: float = 0.1  # extra factor on the root's rotational velocity (its steps turn everything after)
+    smooth_frames: float = 3.0  # spread each update over neighbouring frames (Gaussian σ, frames; 0: off)
     objective: str = "ikmo"  # "ikmo" (L_traj + L_pose with Align) or "joints" (OmniControl)
     backend: str = "auto"  # "auto", "rust" or "torch"
 
     def __post_init__(self) -> None:
         if self.objective not in ("ikmo", "joints"):
             raise ValueError(f"guidance objective: expected 'ikmo' or 'joints', got {self.objective!r}")
-        if self.tau < 0 or self.early_iters < 0 or self.late_iters < 0:
+        if not (math.isfinite(self.smooth_frames) and self.smooth_frames >= 0):
+            raise ValueError(f"guidance smooth_frames: expected a finite width >= 0 (frames), got {self.smooth_frames}")
+        if self.tau < 0 or self.early_iters < 0 or self.late_iters < 0 or self.final_iters < 0:
             raise ValueError("guidance: tau and iteration counts must be non-negative")
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+#: Feature dims ``0:3`` of both layouts: the root's rotational and linear (x/z) velocity;
+#: dim 3 is the root height, then the joint positions.
+ROOT_VELOCITY_DIMS = 3
 
 
 class MotionOptimization:
@@ -94,9 +115,36 @@ class MotionOptimization:
             self._density = scale
         return self._density
 
-    def iterations(self, t: int, stride: int) -> int:
-        n = self.cfg.late_iters if t < self.cfg.late_t else self.cfg.early_iters
-        return n * stride if self.cfg.scale_with_stride else n
+    def preconditioner(self, feature_dim: int) -> torch.Tensor | None:
+        """The diagonal ``[B, T, D]`` the gradient is multiplied by: :meth:`density_scale`
+        (if on), with the root's rotational velocity damped by ``rotation_scale`` (a turn
+        early in the motion swings every later frame, so full steps there overshoot); None
+        when it is all ones."""
+        if not hasattr(self, "_precondition"):
+            c = self.controls
+            if self.cfg.density_scaled:
+                p = self.density_scale(feature_dim).clone()
+            else:
+                p = torch.ones(c.traj_mask.shape[0], c.traj_mask.shape[1], feature_dim)
+            p[..., 0] *= self.cfg.rotation_scale
+            self._precondition = None if bool(torch.all(p == 1)) else p
+        return self._precondition
+
+    def iterations(self, t: int, t_next: int | None = None) -> int:
+        """Inner iterations of the reverse step from ``t`` to ``t_next`` (the next timestep
+        on the sampler's schedule, -1 after the last; default ``t - 1``, the full chain).
+        The last step (``t = 0``) is the refinement after the last denoiser call:
+        ``final_iters``. With ``scale_with_stride`` any other step runs the iterations of
+        every original step it stands for (``t_next+1 .. t``), so every sampler gets the
+        same schedule as the full chain."""
+        cfg = self.cfg
+        if t == 0:
+            return cfg.final_iters
+        if not cfg.scale_with_stride:
+            return cfg.late_iters if t < cfg.late_t else cfg.early_iters
+        lo = max(t if t_next is None else t_next + 1, 1)  # the original steps lo..t
+        late = max(0, min(t, cfg.late_t - 1) - lo + 1)
+        return late * cfg.late_iters + (t - lo + 1 - late) * cfg.early_iters
 
     def gradient(self, x: torch.Tensor) -> torch.Tensor:
         """``∇`` of the objective at normalised features ``x [B, T, D]``."""
@@ -106,9 +154,8 @@ class MotionOptimization:
                 x, self.mean, self.std, c.traj, c.traj_mask, c.poses, c.pose_mask, self.skeleton, backend=self.cfg.backend
             )
             self.last_losses = (res.l_traj, res.l_pose)
-            if self.cfg.density_scaled:
-                return res.grad * self.density_scale(x.shape[-1]).to(res.grad.device, res.grad.dtype)
-            return res.grad
+            p = self.preconditioner(x.shape[-1])
+            return res.grad if p is None else res.grad * p.to(res.grad.device, res.grad.dtype)
         loss, grad = kinematics.joint_loss_grad(x, self.mean, self.std, self._hint, self._mask, self.skeleton, backend=self.cfg.backend)
         self.last_losses = (loss, torch.zeros_like(loss))
         return grad * self._scale
@@ -121,8 +168,9 @@ class MotionOptimization:
         return x.device.type == "cpu" and backend() == "rust"
 
     def _rust_loop(self, mu: torch.Tensor, step: torch.Tensor, iters: int, anneal: bool = False) -> torch.Tensor:
-        """The inner loop on numpy arrays with the raw kernel: controls converted once, no
-        per-iteration validation or tensor round trips (thousands of iterations per sample)."""
+        """The whole inner loop in one Rust call (``ikmo_kin::descend``): controls converted
+        once, each sequence optimised on its own thread in cache, only the position dims
+        touched (thousands of iterations per sample)."""
         from ikmo import _kin
 
         if not hasattr(self, "_np"):
@@ -134,39 +182,35 @@ class MotionOptimization:
                 "traj_mask": c.traj_mask.cpu().numpy().astype(bool),
                 "poses": np.ascontiguousarray(c.poses.cpu().numpy(), dtype=np.float32),
                 "pose_mask": c.pose_mask.cpu().numpy().astype(bool),
+                "density": None,
             }
             if self.cfg.objective == "joints":
                 self._np["hint"] = np.ascontiguousarray(self._hint.cpu().numpy(), dtype=np.float32)
                 self._np["mask"] = self._mask.cpu().numpy().astype(bool)
-                self._np["scale"] = self._scale.cpu().numpy().astype(np.float32)
-            if self.cfg.objective == "ikmo" and self.cfg.density_scaled:
-                self._np["density"] = np.ascontiguousarray(self.density_scale(mu.shape[-1]).cpu().numpy(), dtype=np.float32)
+                self._np["scale"] = self._scale.reshape(-1).cpu().numpy().astype(np.float32)
+            p = self.preconditioner(mu.shape[-1]) if self.cfg.objective == "ikmo" else None
+            if p is not None:
+                self._np["density"] = np.ascontiguousarray(p.cpu().numpy(), dtype=np.float32)
         a = self._np
-        x = np.ascontiguousarray(mu.cpu().numpy(), dtype=np.float32)
-        k = step.cpu().numpy().astype(np.float32)
+        x = np.array(mu.cpu().numpy(), dtype=np.float32, order="C", copy=True)
+        k = np.ascontiguousarray(step.reshape(-1).cpu().numpy(), dtype=np.float32)
         name = self.skeleton.name
-        l_traj = l_pose = None
-        for i in range(iters):
-            ki = k * (1.0 - i / iters) if anneal else k
-            if self.cfg.objective == "ikmo":
-                l_traj, l_pose, _alpha, grad = _kin.guidance_loss_grad(
-                    x, a["mean"], a["std"], a["traj"], a["traj_mask"], a["poses"], a["pose_mask"], name
-                )
-                if "density" in a:
-                    grad *= a["density"]
-            else:
-                l_traj, grad = _kin.joint_loss_grad(x, a["mean"], a["std"], a["hint"], a["mask"], name)
-                grad *= a["scale"]
-                l_pose = np.zeros_like(l_traj)
-            x -= ki * grad
-        if l_traj is not None:
+        if self.cfg.objective == "ikmo":
+            l_traj, l_pose = _kin.guidance_descend(
+                x, a["mean"], a["std"], a["traj"], a["traj_mask"], a["poses"], a["pose_mask"], name, k, a["density"], iters, anneal, self.cfg.smooth_frames
+            )
+        else:
+            # OmniControl's per-sequence scale multiplies the gradient, so it folds into the step.
+            l_traj = _kin.joint_descend(x, a["mean"], a["std"], a["hint"], a["mask"], name, k * a["scale"], iters, anneal, self.cfg.smooth_frames)
+            l_pose = np.zeros_like(l_traj)
+        if iters > 0:
             self.last_losses = (torch.from_numpy(l_traj), torch.from_numpy(l_pose))
         return torch.from_numpy(x).to(mu.device, mu.dtype)
 
     @torch.no_grad()
-    def __call__(self, mu: torch.Tensor, variance: torch.Tensor, t: int, stride: int = 1) -> torch.Tensor:
-        """The guided posterior mean."""
-        iters = self.iterations(t, stride)
+    def __call__(self, mu: torch.Tensor, variance: torch.Tensor, t: int, t_next: int | None = None) -> torch.Tensor:
+        """The guided posterior mean of the reverse step from ``t`` to ``t_next``."""
+        iters = self.iterations(t, t_next)
         if self.cfg.tau == 0 or iters == 0:
             return mu
         step = self.cfg.tau * variance.clamp(min=self.cfg.min_variance).view(-1, 1, 1).to(mu.dtype)
@@ -178,8 +222,41 @@ class MotionOptimization:
         x = mu
         for i in range(iters):
             factor = 1.0 - i / iters if anneal else 1.0
-            x = x - factor * step * self.gradient(x).to(mu.dtype)
+            x = x - factor * step * self.smoothed(self.gradient(x).to(mu.dtype))
         return x
+
+    def smoothed(self, update: torch.Tensor) -> torch.Tensor:
+        """The update spread over neighbouring frames (the torch twin of the Rust kernel's
+        ``TemporalSmoothing``): ``Σ_s w(t−s) u(s) / max(1, Σ_s w(t−s) m(s))`` with a peak-1
+        Gaussian ``w`` of width ``smooth_frames`` cut at 3σ and ``m`` the frames whose
+        controls move those dims (any control for the root height, keyframes for the joint
+        positions). A lone keyframe keeps its full update and its neighbours follow, so the
+        motion bends toward it instead of popping at one frame. The root velocities are left
+        as they are: their gradient already sums the errors of every later frame."""
+        sigma = self.cfg.smooth_frames
+        if sigma <= 0:
+            return update
+        if not hasattr(self, "_smooth"):
+            radius = math.ceil(3 * sigma)
+            d = torch.arange(-radius, radius + 1, dtype=torch.float32, device=update.device)
+            w = torch.exp(-(d**2) / (2 * sigma * sigma)).view(1, 1, -1)
+            if self.cfg.objective == "joints":
+                controlled, keyframes = self._mask.any(dim=-1), self._mask[..., 1:].any(dim=-1)
+            else:
+                controlled, keyframes = self.controls.traj_mask | self.controls.pose_mask, self.controls.pose_mask
+
+            def norm(marked: torch.Tensor) -> torch.Tensor:  # [B, T, 1]
+                count = torch.nn.functional.conv1d(marked.float().to(update.device)[:, None], w, padding=radius)
+                return 1.0 / count.clamp(min=1.0).transpose(1, 2)
+
+            self._smooth = (w, radius, norm(controlled), norm(keyframes))
+        w, radius, height_norm, local_norm = self._smooth
+        vel, rest = update[..., :ROOT_VELOCITY_DIMS], update[..., ROOT_VELOCITY_DIMS:]
+        b, t, d = rest.shape
+        flat = rest.permute(0, 2, 1).reshape(b * d, 1, t).float()
+        out = torch.nn.functional.conv1d(flat, w, padding=radius).reshape(b, d, t).permute(0, 2, 1)
+        out = torch.cat([out[..., :1] * height_norm, out[..., 1:] * local_norm], dim=-1)
+        return torch.cat([vel, out.to(update.dtype)], dim=-1)
 
 
 def joint_targets(controls: Controls) -> tuple[torch.Tensor, torch.Tensor]:

@@ -7,11 +7,11 @@ Two protocols are named:
   1000-step chain, multimodality over 100 texts × 30 samples. Hours on a GPU.
 * ``cpu`` — what fits a 2-core CPU in under 30 minutes for every method at all five levels
   (``benchmarks/eval_throughput.py`` measures it): 32 test motions spread evenly over the
-  split (one R-precision batch per level), 10 sampling steps, the guidance iterations counted
-  per sampling step instead of per original step, one replication, multimodality over 4 texts
-  × 4 samples of the full model. Everything it changes is recorded in ``results.json``.
-  Measured on the prepared corpus (test motions of 109 frames on average) while a training job
-  shared the two cores: about 15 minutes with ``--threads 1``, 21 with two threads.
+  split (one R-precision batch per level), 10 sampling steps with the Motion Optimization
+  schedule of ``ikmo generate`` (a respaced step runs the iterations of every original step it
+  spans, and the final refinement is the same whatever the sampler), one replication,
+  multimodality over 4 texts × 4 samples of the full model. Everything it changes is recorded
+  in ``results.json``.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ class EvalProtocol:
     steps: int | None = 10  # sampling steps (None: the full chain)
     eta: float = 1.0
     guidance_scale: float = 2.5
-    guidance: dict[str, Any] = field(default_factory=lambda: {"scale_with_stride": False})  # GuidanceConfig overrides
+    guidance: dict[str, Any] = field(default_factory=dict)  # GuidanceConfig overrides (none: what `ikmo generate` uses)
     batch_size: int = 80  # motions per generate() call
     r_precision_batch: int = 32
     diversity_pairs: int = 300
@@ -105,6 +105,7 @@ class Method:
     optimization: str | None = "ikmo"  # "ikmo", "joints" (OmniControl's loss) or None
     eval_rotations: bool = False
     condition: str = "Pelvis+Keyframes"
+    guidance: dict[str, Any] = field(default_factory=dict)  # GuidanceConfig overrides of this method
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -115,7 +116,10 @@ ABLATIONS: dict[str, Method] = {
     "none": OURS,
     "no-optimization": Method("no-optimization", "w/o Motion Optimization", optimization=None),
     "no-controlnet": Method("no-controlnet", "w/o Motion ControlNet", use_controlnet=False),
-    "single-mechanism": Method("single-mechanism", "Single mechanism (OmniControl-style)", variant="single", optimization="joints"),
+    # OmniControl's own guidance: its variance floor, its schedule (the last step is one more of
+    # its late steps, no separate refinement), no temporal smoothing of the updates.
+    "single-mechanism": Method("single-mechanism", "Single mechanism (OmniControl-style)", variant="single", optimization="joints",
+                               guidance={"min_variance": 0.01, "smooth_frames": 0.0, "final_iters": 500}),
 }
 ROTATION_STUDY: tuple[Method, ...] = (
     Method("ours+rot", "Ours (w/ rotations)", eval_rotations=True),

@@ -209,7 +209,7 @@ def generation_options(method: Method, protocol: EvalProtocol, seed: int):
 
     optimization = None
     if method.optimization is not None:
-        optimization = GuidanceConfig(**{**protocol.guidance, "objective": method.optimization})
+        optimization = GuidanceConfig(**{**protocol.guidance, **method.guidance, "objective": method.optimization})
     return GenerationOptions(steps=protocol.steps, guidance_scale=protocol.guidance_scale, eta=protocol.eta,
                              use_controlnet=method.use_controlnet, optimization=optimization, seed=seed, progress=False)
 
