@@ -13,6 +13,7 @@ from ikmo.eval.controls import (
     control_targets,
     evaluate_controls,
     foot_skating,
+    keyframe_jerk,
     sample_eval_controls,
 )
 from ikmo.skeleton import HUMANML3D
@@ -101,3 +102,20 @@ def test_real_motions_score_zero_and_offsets_show_where_they_are_counted() -> No
     bent = moved.copy()
     bent[:, :, 20] += np.array([0, 0.1, 0], dtype=np.float32)
     assert evaluate_controls(bent, lengths, ec.truth, HUMANML3D)["pose_dist"] == pytest.approx(0.1 / 22, abs=1e-5)
+
+
+def test_keyframe_jerk_sees_a_pose_popped_into_place() -> None:
+    t = np.arange(40, dtype=np.float64)
+    smooth = np.zeros((1, 40, 22, 3))
+    smooth[0, :, :, 0] = 0.02 * t[:, None]  # constant velocity: no second difference
+    popped = smooth.copy()
+    popped[0, 20, 5:, 1] += 0.3  # the limbs jump to a keyframe for one frame
+    mask = np.zeros((1, 40), dtype=bool)
+    mask[0, 20] = True
+    assert keyframe_jerk(smooth, [40], mask, HUMANML3D) == pytest.approx(0.0, abs=1e-9)
+    # At the popped frame 17 of 22 joints move by 0.3 and back: second difference 0.6 each.
+    assert keyframe_jerk(popped, [40], mask, HUMANML3D) == pytest.approx(0.6 * 17 / 22)
+    assert np.isnan(keyframe_jerk(popped, [40], np.zeros((1, 40), dtype=bool), HUMANML3D))
+    mask_outside = np.zeros((1, 40), dtype=bool)
+    mask_outside[0, 30] = True
+    assert np.isnan(keyframe_jerk(popped, [30], mask_outside, HUMANML3D))  # frame 30 is past the length

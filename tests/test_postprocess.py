@@ -37,3 +37,18 @@ def test_a_sliding_planted_foot_is_pinned() -> None:
     for a, b in ((1, 4), (4, 7)):
         np.testing.assert_allclose(np.linalg.norm(fixed[:, a] - fixed[:, b], axis=-1), np.linalg.norm(joints[:, a] - joints[:, b], axis=-1), atol=1e-5)
     assert kin.skating_ratio(fixed) <= kin.skating_ratio(joints)
+
+
+def test_a_foot_left_behind_by_the_pelvis_is_not_lifted() -> None:
+    """A contact segment during which the pelvis walks 1.5 m away: pinning the foot fully
+    would stretch the leg toward the anchor and lift the foot; it must stay on the ground."""
+    joints = random_motion(np.random.default_rng(1), 60, walk=0.0)
+    joints[..., 1] -= joints[..., 1].min()
+    joints[:, :, 0] += np.linspace(0, 1.5, 60)[:, None]  # the whole body glides, feet planted
+    contacts = np.ones((60, 4), np.float32)  # the model says: in contact all along
+    fixed = fix_foot_skating(joints, contacts)
+    np.testing.assert_array_equal(fixed[:, 0], joints[:, 0])
+    lift = fixed[:, [7, 8, 10, 11], 1] - joints[:, [7, 8, 10, 11], 1]
+    assert lift.max() < 1e-3, lift.max()
+    for a, b in ((1, 4), (4, 7), (2, 5), (5, 8)):
+        np.testing.assert_allclose(np.linalg.norm(fixed[:, a] - fixed[:, b], axis=-1), np.linalg.norm(joints[:, a] - joints[:, b], axis=-1), atol=1e-5)

@@ -65,6 +65,23 @@ def planted_frames(joints: np.ndarray, toe: int, contact: np.ndarray | None, hei
     return planted
 
 
+def _reachable_weight(ankle_at, hip: np.ndarray, reach: float, weight: float) -> float:
+    """The largest blend weight ``≤ weight`` whose ankle target ``ankle_at(w)`` the leg can
+    still reach from ``hip`` (``w = 0``, the original ankle, always can). Where the pelvis
+    has travelled too far from a pinned foot, pinning it fully would stretch the leg toward
+    the anchor and lift the foot off the ground; the foot slides a little instead."""
+    if np.linalg.norm(ankle_at(weight) - hip) <= reach:
+        return weight
+    lo, hi = 0.0, weight
+    for _ in range(20):
+        mid = 0.5 * (lo + hi)
+        if np.linalg.norm(ankle_at(mid) - hip) <= reach:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
 def fix_foot_skating(
     joints: np.ndarray,
     contacts: np.ndarray | None = None,
@@ -78,7 +95,9 @@ def fix_foot_skating(
     contact labels (left ankle, left toe, right ankle, right toe; > 0.5 = contact); a foot also
     counts as planted when its toe is low and slow. The toe (the joint the foot-skating metric
     watches) is pinned to its mean ground position over each contact segment by moving the
-    ankle with the foot's own offset and re-solving hip–knee–ankle; the pelvis never moves."""
+    ankle with the foot's own offset and re-solving hip–knee–ankle; the pelvis never moves.
+    Where the pelvis has moved out of the leg's reach of the anchor, the foot is pinned only
+    as far as the leg reaches, so the clean-up never lifts a foot off the ground."""
     skel = resolve(skeleton)
     if skel.name != "humanml3d":
         raise ValueError("foot clean-up supports the HumanML3D skeleton")
@@ -100,10 +119,16 @@ def fix_foot_skating(
                     w = (hi - t) / (hi - stop + 1)
                 else:
                     w = 1.0
-                toe_target = out[t, toe].copy()
-                toe_target[[0, 2]] = (1 - w) * toe_target[[0, 2]] + w * anchor[[0, 2]]
                 foot = out[t, toe] - out[t, ankle]
-                new_knee, new_ankle = two_bone_ik(out[t, hip], out[t, knee], out[t, ankle], toe_target - foot)
+                reach = np.linalg.norm(out[t, knee] - out[t, hip]) + np.linalg.norm(out[t, ankle] - out[t, knee])
+
+                def target(weight: float, t: int = t) -> np.ndarray:
+                    toe_target = out[t, toe].copy()
+                    toe_target[[0, 2]] = (1 - weight) * toe_target[[0, 2]] + weight * anchor[[0, 2]]
+                    return toe_target
+
+                w = _reachable_weight(lambda weight: target(weight) - foot, out[t, hip], 0.999 * reach, w)
+                new_knee, new_ankle = two_bone_ik(out[t, hip], out[t, knee], out[t, ankle], target(w) - foot)
                 out[t, knee] = new_knee
                 out[t, ankle] = new_ankle
                 out[t, toe] = new_ankle + foot

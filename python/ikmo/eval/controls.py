@@ -142,6 +142,23 @@ def cleaned_foot_skating(joints: np.ndarray, features: list[np.ndarray], lengths
     return foot_skating(fixed, lengths, skeleton)
 
 
+def keyframe_jerk(joints: np.ndarray, lengths: list[int] | np.ndarray, pose_mask: np.ndarray, skeleton: Skeleton) -> float:
+    """Mean joint second difference ``‖p(t+1) − 2p(t) + p(t−1)‖`` (m/frame², all joints) at the
+    pose-controlled frames inside each motion: how hard reaching a keyframe jerks the body.
+    Guidance that pops a pose into place at one frame shows up here; the real motions' value
+    on the same frames sets the scale. NaN without such frames."""
+    unit = float(skeleton.units_per_metre)
+    vals = []
+    for b, n in enumerate(int(v) for v in lengths):
+        on = np.asarray(pose_mask[b, 1 : n - 1], dtype=bool)
+        if n < 3 or not on.any():
+            continue
+        p = np.asarray(joints[b, :n], dtype=np.float64) / unit
+        acc = np.linalg.norm(p[2:] - 2 * p[1:-1] + p[:-2], axis=-1).mean(-1)  # [n-2]
+        vals.append(acc[on])
+    return float(np.concatenate(vals).mean()) if vals else float("nan")
+
+
 def evaluate_controls(joints: np.ndarray, lengths: list[int], truth: Controls, skeleton: Skeleton) -> dict[str, float]:
     """Every control metric of generated ``joints [B, T, J, 3]`` against the real targets."""
     hint, mask = control_targets(joints, truth)
@@ -153,4 +170,5 @@ def evaluate_controls(joints: np.ndarray, lengths: list[int], truth: Controls, s
     pd = np.asarray(kin.pose_dist(joints, truth.poses.numpy(), truth.pose_mask.numpy(), skeleton=skeleton), dtype=np.float64)
     out["pose_dist"] = float(np.nanmean(pd)) if np.isfinite(pd).any() else float("nan")
     out["skating_ratio"] = foot_skating(joints, lengths, skeleton)
+    out["keyframe_jerk"] = keyframe_jerk(joints, lengths, truth.pose_mask.numpy(), skeleton)
     return out

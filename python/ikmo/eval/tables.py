@@ -40,6 +40,7 @@ COLUMNS: dict[str, tuple[str, str, int]] = {
     "pose_dist": ("Pose Dist (m) ↓", "down", 4),
     "pelvis_traj_err_50": ("Pelvis Traj.err. (50 cm) ↓", "down", 4),
     "pelvis_avg_err": ("Pelvis Avg.err. (m) ↓", "down", 4),
+    "keyframe_jerk": ("Keyframe jerk (m/frame²) →", "real", 4),
 }
 
 
@@ -152,8 +153,8 @@ TABLE4_KEYS = ["traj_err_50", "loc_err_50", "avg_err", "pose_dist"]
 TABLE5_KEYS = ["fid", "r_precision_top3", "diversity"]
 FULL_KEYS = ["fid", "r_precision_top1", "r_precision_top2", "r_precision_top3", "matching_score", "diversity",
              "multimodality", "skating_ratio", "skating_ratio_cleaned", "traj_err_20", "traj_err_50", "loc_err_20", "loc_err_50", "avg_err",
-             "pose_dist", "pelvis_traj_err_50", "pelvis_avg_err"]
-LEVEL_KEYS = ["fid", "r_precision_top3", "skating_ratio", "traj_err_50", "loc_err_50", "avg_err", "pose_dist"]
+             "pose_dist", "pelvis_traj_err_50", "pelvis_avg_err", "keyframe_jerk"]
+LEVEL_KEYS = ["fid", "r_precision_top3", "skating_ratio", "traj_err_50", "loc_err_50", "avg_err", "pose_dist", "keyframe_jerk"]
 
 
 def table1(results: list[dict[str, Any]]) -> str:
