@@ -293,12 +293,24 @@ fn guidance_descend<'py>(
         anneal,
         smooth_frames,
     };
+    let (first, second) = run_descent(py, &mut z, &mean, &std, &objective, skel, &descent)?;
+    Ok((first.into_pyarray(py), second.into_pyarray(py)))
+}
+
+/// Runs `guidance::descend` on `z` in place with the GIL released.
+fn run_descent(
+    py: Python<'_>,
+    z: &mut PyReadwriteArray3<'_, f32>,
+    mean: &PyReadonlyArray1<'_, f32>,
+    std: &PyReadonlyArray1<'_, f32>,
+    objective: &Objective,
+    skel: &Skeleton,
+    descent: &Descent,
+) -> PyResult<(ndarray::Array1<f32>, ndarray::Array1<f32>)> {
     let (mv, sv) = (mean.as_array(), std.as_array());
     let zv = z.as_array_mut();
-    let (first, second) = py
-        .detach(|| crate::guidance::descend(zv, mv, sv, &objective, skel, &descent))
-        .map_err(to_py)?;
-    Ok((first.into_pyarray(py), second.into_pyarray(py)))
+    py.detach(|| crate::guidance::descend(zv, mv, sv, objective, skel, descent))
+        .map_err(to_py)
 }
 
 /// `iters` steps of gradient descent on `z` in place toward OmniControl's joint objective;
@@ -331,11 +343,7 @@ fn joint_descend<'py>(
         anneal,
         smooth_frames,
     };
-    let (mv, sv) = (mean.as_array(), std.as_array());
-    let zv = z.as_array_mut();
-    let (loss, _) = py
-        .detach(|| crate::guidance::descend(zv, mv, sv, &objective, skel, &descent))
-        .map_err(to_py)?;
+    let (loss, _) = run_descent(py, &mut z, &mean, &std, &objective, skel, &descent)?;
     Ok(loss.into_pyarray(py))
 }
 
