@@ -273,19 +273,18 @@ fn ikmo_loss(
             }
         }
         if c.pose_mask[[b, t]] {
-            let pose_root = [
-                c.pose[[b, t, 0, 0]],
-                c.pose[[b, t, 0, 1]],
-                c.pose[[b, t, 0, 2]],
-            ];
+            let pose = c.pose.slice(ndarray::s![b, t, .., ..]);
+            let pose = pose.as_standard_layout();
+            let pose = pose.as_slice().expect("standard layout is contiguous");
+            let pose_root = [pose[0], pose[1], pose[2]];
             let delta = align_offset(root(t), pose_root, traj_point);
             let mut frame_sum = 0.0f64;
-            for j in 0..n_joints {
+            for (j, target) in pose.chunks_exact(3).enumerate() {
                 let p = joints[t * n_joints + j];
                 let e = [
-                    (c.pose[[b, t, j, 0]] + delta[0] - p[0]) / unit,
-                    (c.pose[[b, t, j, 1]] + delta[1] - p[1]) / unit,
-                    (c.pose[[b, t, j, 2]] + delta[2] - p[2]) / unit,
+                    (target[0] + delta[0] - p[0]) / unit,
+                    (target[1] + delta[1] - p[1]) / unit,
+                    (target[2] + delta[2] - p[2]) / unit,
                 ];
                 let n = dot3(e, e).sqrt();
                 frame_sum += f64::from(n);
