@@ -65,20 +65,29 @@ def planted_frames(joints: np.ndarray, toe: int, contact: np.ndarray | None, hei
     return planted
 
 
-def _reachable_weight(ankle_at, hip: np.ndarray, reach: float, weight: float) -> float:
-    """The largest blend weight ``≤ weight`` whose ankle target ``ankle_at(w)`` the leg can
-    still reach from ``hip`` (``w = 0``, the original ankle, always can). Where the pelvis
-    has travelled too far from a pinned foot, pinning it fully would stretch the leg toward
-    the anchor and lift the foot off the ground; the foot slides a little instead."""
-    if np.linalg.norm(ankle_at(weight) - hip) <= reach:
+def _blend_toe(toe: np.ndarray, anchor: np.ndarray, weight: float) -> np.ndarray:
+    """The toe moved ``weight`` of the way to the anchor on the ground plane (height kept)."""
+    target = toe.copy()
+    target[[0, 2]] = (1 - weight) * toe[[0, 2]] + weight * anchor[[0, 2]]
+    return target
+
+
+def _reachable_weight(toe: np.ndarray, anchor: np.ndarray, foot: np.ndarray, hip: np.ndarray, reach: float, weight: float) -> float:
+    """The largest blend weight ``≤ weight`` whose ankle target (the blended toe minus the
+    foot's offset) the leg can still reach from ``hip``; ``w = 0``, the original ankle, always
+    can. Where the pelvis has travelled too far from a pinned foot, pinning it fully would
+    stretch the leg toward the anchor and lift the foot off the ground; the foot slides a
+    little instead."""
+
+    def reachable(w: float) -> bool:
+        return bool(np.linalg.norm(_blend_toe(toe, anchor, w) - foot - hip) <= reach)
+
+    if reachable(weight):
         return weight
     lo, hi = 0.0, weight
     for _ in range(20):
         mid = 0.5 * (lo + hi)
-        if np.linalg.norm(ankle_at(mid) - hip) <= reach:
-            lo = mid
-        else:
-            hi = mid
+        lo, hi = (mid, hi) if reachable(mid) else (lo, mid)
     return lo
 
 
@@ -121,14 +130,9 @@ def fix_foot_skating(
                     w = 1.0
                 foot = out[t, toe] - out[t, ankle]
                 reach = np.linalg.norm(out[t, knee] - out[t, hip]) + np.linalg.norm(out[t, ankle] - out[t, knee])
-
-                def target(weight: float, t: int = t) -> np.ndarray:
-                    toe_target = out[t, toe].copy()
-                    toe_target[[0, 2]] = (1 - weight) * toe_target[[0, 2]] + weight * anchor[[0, 2]]
-                    return toe_target
-
-                w = _reachable_weight(lambda weight: target(weight) - foot, out[t, hip], 0.999 * reach, w)
-                new_knee, new_ankle = two_bone_ik(out[t, hip], out[t, knee], out[t, ankle], target(w) - foot)
+                w = _reachable_weight(out[t, toe], anchor, foot, out[t, hip], 0.999 * reach, w)
+                toe_target = _blend_toe(out[t, toe], anchor, w)
+                new_knee, new_ankle = two_bone_ik(out[t, hip], out[t, knee], out[t, ankle], toe_target - foot)
                 out[t, knee] = new_knee
                 out[t, ankle] = new_ankle
                 out[t, toe] = new_ankle + foot
