@@ -131,3 +131,10 @@ def test_the_rotational_velocity_takes_damped_steps(setup) -> None:
     torch.testing.assert_close(p[..., 1:], d[..., 1:])
     plain = MotionOptimization(GuidanceConfig(rotation_scale=1.0, density_scaled=False), _controls(target, [5], [5]), mean, std, HUMANML3D)
     assert plain.preconditioner(263) is None  # all ones: the kernel skips it
+
+
+@pytest.mark.parametrize("field", ["rotation_scale", "smooth_frames"])
+@pytest.mark.parametrize("value", [-1.0, float("nan")])
+def test_a_bad_preconditioner_setting_is_refused_by_name(field, value) -> None:
+    with pytest.raises(ValueError, match=field):
+        GuidanceConfig(**{field: value})

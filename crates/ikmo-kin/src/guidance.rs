@@ -344,24 +344,22 @@ fn ikmo_loss(
     (l_traj as f32, l_pose as f32, alpha as f32)
 }
 
-/// De-normalises the position dims (the first `used`) of sequence `b` of `z` into a
-/// `[T, used]` row-major buffer, failing on NaN/inf.
-fn denormalise(
+/// De-normalises the position dims (the first `mean.len()`) of sequence `b` of `z` into `x`
+/// (`[T, used]` row-major), failing on NaN/inf. `mean` and `std` are cut to those dims.
+fn denormalise_into(
     b: usize,
     zb: ArrayView2<f32>,
-    mean: &ArrayView1<f32>,
-    std: &ArrayView1<f32>,
-    used: usize,
-) -> Result<Vec<f32>> {
-    let (frames, dim) = zb.dim();
+    mean: &[f32],
+    std: &[f32],
+    x: &mut [f32],
+) -> Result<()> {
+    let (dim, used) = (zb.shape()[1], mean.len());
     let zb = zb.as_standard_layout();
     let z = zb.as_slice().expect("standard layout is contiguous");
-    let (mean, std) = (mean.to_vec(), std.to_vec());
-    let mut x = vec![0.0f32; frames * used];
     for (t, out) in x.chunks_exact_mut(used).enumerate() {
         let zt = &z[t * dim..t * dim + used];
         let mut finite = true;
-        for (((o, &v), &m), &s) in out.iter_mut().zip(zt).zip(&mean).zip(&std) {
+        for (((o, &v), &m), &s) in out.iter_mut().zip(zt).zip(mean).zip(std) {
             *o = v * s + m;
             finite &= v.is_finite();
         }
@@ -377,7 +375,7 @@ fn denormalise(
             });
         }
     }
-    Ok(x)
+    Ok(())
 }
 
 fn check_stats(
@@ -443,6 +441,10 @@ where
     let (batch, frames, dim) = z.dim();
     let used = skel.layout().position_dims();
     let n_joints = skel.n_joints();
+    let (mean_used, std_used) = (
+        mean.slice(ndarray::s![..used]).to_vec(),
+        std.slice(ndarray::s![..used]).to_vec(),
+    );
     let mut grad = Array3::<f32>::zeros((batch, frames, dim));
     let results: Vec<Terms> = grad
         .axis_iter_mut(Axis(0))
@@ -450,12 +452,13 @@ where
         .zip(z.axis_iter(Axis(0)).into_par_iter())
         .enumerate()
         .map(|(b, (mut gz, zb))| -> Result<Terms> {
-            let x = denormalise(b, zb, &mean, &std, used)?;
+            let mut x = vec![0.0f32; frames * used];
+            denormalise_into(b, zb, &mean_used, &std_used, &mut x)?;
             let mut dx = vec![0.0f32; frames * used];
             let terms = sequence_grad(b, &x, used, n_joints, &loss, &mut dx);
             for (mut row, dxt) in gz.outer_iter_mut().zip(dx.chunks_exact(used)) {
                 for d in 0..used {
-                    row[d] = dxt[d] * std[d];
+                    row[d] = dxt[d] * std_used[d];
                 }
             }
             Ok(terms)
@@ -766,7 +769,10 @@ pub fn descend(
         });
     }
     let used = skel.layout().position_dims();
-    let std_used = std.slice(ndarray::s![..used]).to_vec();
+    let (mean_used, std_used) = (
+        mean.slice(ndarray::s![..used]).to_vec(),
+        std.slice(ndarray::s![..used]).to_vec(),
+    );
     let loss = |b: usize, fwd: &Forward, g: &mut [[f32; 3]]| match objective {
         Objective::Ikmo(c) => ikmo_loss(b, fwd, skel, c, g),
         Objective::Joints { hint, mask } => joints_loss(b, fwd, skel, *hint, *mask, g),
@@ -776,6 +782,7 @@ pub fn descend(
         .into_par_iter()
         .enumerate()
         .map(|(b, mut zb)| -> Result<Terms> {
+            let mut x = vec![0.0f32; frames * used];
             let mut dx = vec![0.0f32; frames * used];
             let mut smoothed = vec![0.0f32; frames * used];
             let mut terms = (0.0, 0.0, 0.0);
@@ -786,7 +793,7 @@ pub fn descend(
                 TemporalSmoothing::new(descent.smooth_frames, &controlled, &keyframes)
             });
             for i in 0..descent.iters {
-                let x = denormalise(b, zb.view(), &mean, &std, used)?;
+                denormalise_into(b, zb.view(), &mean_used, &std_used, &mut x)?;
                 terms = sequence_grad(b, &x, used, n_joints, &loss, &mut dx);
                 // As numpy computes `step * (1 - i/iters)`: the factor in f64, rounded once.
                 let factor = if descent.anneal {

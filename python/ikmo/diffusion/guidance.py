@@ -57,6 +57,8 @@ class GuidanceConfig:
     def __post_init__(self) -> None:
         if self.objective not in ("ikmo", "joints"):
             raise ValueError(f"guidance objective: expected 'ikmo' or 'joints', got {self.objective!r}")
+        if not (math.isfinite(self.rotation_scale) and self.rotation_scale >= 0):
+            raise ValueError(f"guidance rotation_scale: expected a finite factor >= 0, got {self.rotation_scale}")
         if not (math.isfinite(self.smooth_frames) and self.smooth_frames >= 0):
             raise ValueError(f"guidance smooth_frames: expected a finite width >= 0 (frames), got {self.smooth_frames}")
         if self.tau < 0 or self.early_iters < 0 or self.late_iters < 0 or self.final_iters < 0:
@@ -182,7 +184,7 @@ class MotionOptimization:
                 "traj_mask": c.traj_mask.cpu().numpy().astype(bool),
                 "poses": np.ascontiguousarray(c.poses.cpu().numpy(), dtype=np.float32),
                 "pose_mask": c.pose_mask.cpu().numpy().astype(bool),
-                "density": None,
+                "precondition": None,
             }
             if self.cfg.objective == "joints":
                 self._np["hint"] = np.ascontiguousarray(self._hint.cpu().numpy(), dtype=np.float32)
@@ -190,14 +192,14 @@ class MotionOptimization:
                 self._np["scale"] = self._scale.reshape(-1).cpu().numpy().astype(np.float32)
             p = self.preconditioner(mu.shape[-1]) if self.cfg.objective == "ikmo" else None
             if p is not None:
-                self._np["density"] = np.ascontiguousarray(p.cpu().numpy(), dtype=np.float32)
+                self._np["precondition"] = np.ascontiguousarray(p.cpu().numpy(), dtype=np.float32)
         a = self._np
         x = np.array(mu.cpu().numpy(), dtype=np.float32, order="C", copy=True)
         k = np.ascontiguousarray(step.reshape(-1).cpu().numpy(), dtype=np.float32)
         name = self.skeleton.name
         if self.cfg.objective == "ikmo":
             l_traj, l_pose = _kin.guidance_descend(
-                x, a["mean"], a["std"], a["traj"], a["traj_mask"], a["poses"], a["pose_mask"], name, k, a["density"], iters, anneal, self.cfg.smooth_frames
+                x, a["mean"], a["std"], a["traj"], a["traj_mask"], a["poses"], a["pose_mask"], name, k, a["precondition"], iters, anneal, self.cfg.smooth_frames
             )
         else:
             # OmniControl's per-sequence scale multiplies the gradient, so it folds into the step.
