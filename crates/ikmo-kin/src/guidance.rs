@@ -13,8 +13,8 @@
 //! root-relative positions.
 
 use ndarray::{
-    Array1, Array3, ArrayView1, ArrayView2, ArrayView3, ArrayView4, ArrayViewMut2, ArrayViewMut3,
-    Axis,
+    Array1, Array3, ArrayView, ArrayView1, ArrayView2, ArrayView3, ArrayView4, ArrayViewMut3, Axis,
+    CowArray, RemoveAxis,
 };
 use rayon::prelude::*;
 
@@ -88,34 +88,76 @@ fn check_controls(c: &Controls, batch: usize, frames: usize, n_joints: usize) ->
     )?;
     // Checked per sequence in parallel: a serial pass here cost as much as the kernel.
     (0..batch).into_par_iter().try_for_each(|b| {
+        let seq = SequenceControls::of(c, b);
+        let (traj, traj_mask, pose, pose_mask) = seq.slices();
+        let width = 3 * n_joints;
         for t in 0..frames {
-            if c.traj_mask[[b, t]] {
-                for k in 0..3 {
-                    let v = c.traj[[b, t, k]];
-                    if !v.is_finite() {
-                        return Err(KinError::NonFinite {
-                            arg: "traj",
-                            index: vec![b, t, k],
-                            value: f64::from(v),
-                        });
-                    }
+            if traj_mask[t] {
+                if let Some(k) = traj[3 * t..3 * t + 3].iter().position(|v| !v.is_finite()) {
+                    return Err(KinError::NonFinite {
+                        arg: "traj",
+                        index: vec![b, t, k],
+                        value: f64::from(traj[3 * t + k]),
+                    });
                 }
             }
-            if !c.pose_mask[[b, t]] {
-                continue;
-            }
-            let pose = c.pose.slice(ndarray::s![b, t, .., ..]);
-            if let Some(((j, k), &v)) = pose.indexed_iter().find(|(_, v)| !v.is_finite()) {
-                return Err(KinError::NonFinite {
-                    arg: "pose",
-                    index: vec![b, t, j, k],
-                    value: f64::from(v),
-                });
+            if pose_mask[t] {
+                let frame = &pose[t * width..(t + 1) * width];
+                if let Some(i) = frame.iter().position(|v| !v.is_finite()) {
+                    return Err(KinError::NonFinite {
+                        arg: "pose",
+                        index: vec![b, t, i / 3, i % 3],
+                        value: f64::from(frame[i]),
+                    });
+                }
             }
         }
         Ok(())
-    })?;
-    Ok(())
+    })
+}
+
+/// Sequence `b` of `a` in row-major order: borrowed when the caller's array already is, so
+/// the kernels can read plain slices.
+fn sequence_of<'a, A: Clone, D: RemoveAxis>(
+    a: ArrayView<'a, A, D>,
+    b: usize,
+) -> CowArray<'a, A, D::Smaller> {
+    let seq = a.index_axis_move(Axis(0), b);
+    if seq.is_standard_layout() {
+        CowArray::from(seq)
+    } else {
+        CowArray::from(seq.to_owned())
+    }
+}
+
+/// The controls of one sequence, each readable as a row-major slice.
+struct SequenceControls<'a> {
+    traj: CowArray<'a, f32, ndarray::Ix2>,
+    traj_mask: CowArray<'a, bool, ndarray::Ix1>,
+    pose: CowArray<'a, f32, ndarray::Ix3>,
+    pose_mask: CowArray<'a, bool, ndarray::Ix1>,
+}
+
+impl<'a> SequenceControls<'a> {
+    fn of(c: &Controls<'a>, b: usize) -> Self {
+        Self {
+            traj: sequence_of(c.traj, b),
+            traj_mask: sequence_of(c.traj_mask, b),
+            pose: sequence_of(c.pose, b),
+            pose_mask: sequence_of(c.pose_mask, b),
+        }
+    }
+
+    /// `(traj [T*3], traj_mask [T], pose [T*J*3], pose_mask [T])`.
+    fn slices(&self) -> (&[f32], &[bool], &[f32], &[bool]) {
+        const MSG: &str = "sequence_of gives row-major arrays";
+        (
+            self.traj.as_slice().expect(MSG),
+            self.traj_mask.as_slice().expect(MSG),
+            self.pose.as_slice().expect(MSG),
+            self.pose_mask.as_slice().expect(MSG),
+        )
+    }
 }
 
 /// Rotation `R_t` of frame t as (cos θ, sin θ) of the recovered heading θ = 2a, with
@@ -150,17 +192,53 @@ struct Forward {
     joints: Vec<[f32; 3]>,
 }
 
-/// `recover_from_ric` of `x` (`[T, width]` row-major: the position dims of each frame), as
-/// in [`crate::recover_joints`].
-fn forward(x: &[f32], width: usize, frames: usize, n_joints: usize) -> Forward {
+/// Working memory of one sequence's forward, loss and backward passes, allocated once per
+/// rayon job (or per sequence of [`descend`]) and reused: Motion Optimization runs thousands
+/// of passes per sample, and fresh zeroed buffers for each cost as much as the arithmetic.
+struct Workspace {
+    /// De-normalised position dims `[T, used]`.
+    x: Vec<f32>,
+    /// `∂L/∂x` `[T, used]`.
+    dx: Vec<f32>,
+    fwd: Forward,
+    /// `∂L/∂joints` `[T * J]`.
+    g: Vec<[f32; 3]>,
+    /// Per-frame scratch of the loss front-end `[T]`.
+    frame: Vec<[f32; 3]>,
+    /// `∂L/∂a_t` of the backward pass `[T]`.
+    heading: Vec<f32>,
+}
+
+impl Workspace {
+    fn new(frames: usize, used: usize, n_joints: usize) -> Self {
+        Self {
+            x: vec![0.0; frames * used],
+            dx: vec![0.0; frames * used],
+            fwd: Forward {
+                rot: vec![(1.0, 0.0); frames],
+                joints: vec![[0.0; 3]; frames * n_joints],
+            },
+            g: vec![[0.0; 3]; frames * n_joints],
+            frame: vec![[0.0; 3]; frames],
+            heading: vec![0.0; frames],
+        }
+    }
+}
+
+/// `recover_from_ric` of `x` (`[T, width]` row-major: the position dims of each frame) into
+/// `fwd`, as in [`crate::recover_joints`].
+fn forward(x: &[f32], width: usize, n_joints: usize, fwd: &mut Forward) {
     let row = |t: usize| &x[t * width..(t + 1) * width];
-    let mut rot = vec![(1.0f32, 0.0f32); frames];
-    let mut joints = vec![[0.0f32; 3]; frames * n_joints];
     let mut angle = 0.0f64;
     let (mut root_x, mut root_z) = (0.0f64, 0.0f64);
-    for t in 0..frames {
+    for (t, (rot, joints)) in fwd
+        .rot
+        .iter_mut()
+        .zip(fwd.joints.chunks_exact_mut(n_joints))
+        .enumerate()
+    {
         let (s, co) = (angle as f32).sin_cos();
-        rot[t] = (1.0 - 2.0 * s * s, 2.0 * co * s);
+        *rot = (1.0 - 2.0 * s * s, 2.0 * co * s);
         let r = row(t);
         if t > 0 {
             let prev = row(t - 1);
@@ -169,52 +247,50 @@ fn forward(x: &[f32], width: usize, frames: usize, n_joints: usize) -> Forward {
             root_z += f64::from(step[2]);
         }
         let (rx, rz) = (root_x as f32, root_z as f32);
-        joints[t * n_joints] = [rx, r[3], rz];
-        for j in 1..n_joints {
-            let base = 4 + 3 * (j - 1);
-            let p = rotate_inverse_y(co, s, [r[base], r[base + 1], r[base + 2]]);
-            joints[t * n_joints + j] = [p[0] + rx, p[1], p[2] + rz];
+        joints[0] = [rx, r[3], rz];
+        for (joint, local) in joints[1..].iter_mut().zip(r[4..].chunks_exact(3)) {
+            let p = rotate_inverse_y(co, s, [local[0], local[1], local[2]]);
+            *joint = [p[0] + rx, p[1], p[2] + rz];
         }
         angle += f64::from(r[0]);
     }
-    Forward { rot, joints }
 }
 
 /// Back-propagates `g = ∂L/∂joints` (`[T * J]`) through `recover_from_ric`, adding `∂L/∂x`
-/// into `dx` (`[T, D]`); `x` is `[T, width]` as in [`forward`].
+/// into `dx` (`[T, width]`); `x` is `[T, width]` as in [`forward`]; `heading` (`[T]`) is
+/// scratch.
 fn backward(
     x: &[f32],
     width: usize,
-    frames: usize,
     n_joints: usize,
     fwd: &Forward,
     g: &[[f32; 3]],
-    mut dx: ArrayViewMut2<f32>,
+    heading: &mut [f32],
+    dx: &mut [f32],
 ) {
+    let frames = fwd.rot.len();
     let row = |t: usize| &x[t * width..(t + 1) * width];
     let mut suffix = [0.0f32; 2]; // Σ_{t' ≥ t} ∂L/∂root_xz(t')
-    let mut heading = vec![0.0f32; frames]; // ∂L/∂a_t
     for t in (0..frames).rev() {
         let (cos, sin) = fwd.rot[t];
         let r = row(t);
-        let mut dxt = dx.row_mut(t);
+        let gt = &g[t * n_joints..(t + 1) * n_joints];
+        let dxt = &mut dx[t * width..(t + 1) * width];
         let mut da = 0.0f32;
-        let (mut gx, mut gz) = (0.0f32, 0.0f32);
-        for j in 0..n_joints {
-            let gj = g[t * n_joints + j];
+        let (mut gx, mut gz) = (gt[0][0], gt[0][2]);
+        dxt[3] += gt[0][1];
+        for ((&gj, v), d) in gt[1..]
+            .iter()
+            .zip(r[4..].chunks_exact(3))
+            .zip(dxt[4..].chunks_exact_mut(3))
+        {
             gx += gj[0];
             gz += gj[2];
-            if j == 0 {
-                dxt[3] += gj[1];
-                continue;
-            }
-            let base = 4 + 3 * (j - 1);
-            let v = [r[base], r[base + 1], r[base + 2]];
             let back = transpose_apply(cos, sin, gj);
-            dxt[base] += back[0];
-            dxt[base + 1] += back[1];
-            dxt[base + 2] += back[2];
-            da += dot3(gj, d_rotate_da(cos, sin, v));
+            d[0] += back[0];
+            d[1] += back[1];
+            d[2] += back[2];
+            da += dot3(gj, d_rotate_da(cos, sin, [v[0], v[1], v[2]]));
         }
         suffix[0] += gx;
         suffix[1] += gz;
@@ -223,7 +299,7 @@ fn backward(
             let u = [prev[1], 0.0, prev[2]];
             let h = [suffix[0], 0.0, suffix[1]];
             let back = transpose_apply(cos, sin, h);
-            let mut dprev = dx.row_mut(t - 1);
+            let dprev = &mut dx[(t - 1) * width..t * width];
             dprev[1] += back[0];
             dprev[2] += back[2];
             da += dot3(h, d_rotate_da(cos, sin, u));
@@ -233,54 +309,59 @@ fn backward(
     // a_t = Σ_{s<t} x_s[0]  ⇒  ∂L/∂x_s[0] = Σ_{t>s} ∂L/∂a_t.
     let mut acc = 0.0f32;
     for s in (0..frames).rev() {
-        dx[[s, 0]] += acc;
+        dx[s * width] += acc;
         acc += heading[s];
     }
 }
 
-/// IKMo's loss of one sequence and `∂L/∂joints`; returns `(L_traj, L_pose, α)`.
+/// IKMo's loss of one sequence; writes `∂L/∂joints` into `g` (zeroed by the caller) and
+/// uses `traj_dirs` (`[T]`) as scratch; returns `(L_traj, L_pose, α)`.
 fn ikmo_loss(
     b: usize,
     fwd: &Forward,
     skel: &Skeleton,
     c: &Controls,
     g: &mut [[f32; 3]],
+    traj_dirs: &mut [[f32; 3]],
 ) -> (f32, f32, f32) {
     let n_joints = skel.n_joints();
     let unit = skel.units_per_metre;
     let frames = fwd.rot.len();
     let joints = &fwd.joints;
-    let root = |t: usize| joints[t * n_joints];
+    let seq = SequenceControls::of(c, b);
+    let (traj, traj_mask, pose, pose_mask) = seq.slices();
     let (mut traj_sum, mut traj_n) = (0.0f64, 0usize);
     let (mut pose_sum, mut pose_n) = (0.0f64, 0usize);
-    let mut traj_dirs = vec![[0.0f32; 3]; frames];
-    let mut pose_dirs = vec![[0.0f32; 3]; frames * n_joints];
+    // First pass: the distances and the unit error directions (the trajectory's in
+    // `traj_dirs`, the pose's in `g`, scaled once α is known).
     for t in 0..frames {
-        let traj_point =
-            c.traj_mask[[b, t]].then(|| [c.traj[[b, t, 0]], c.traj[[b, t, 1]], c.traj[[b, t, 2]]]);
+        let root = joints[t * n_joints];
+        let traj_point = traj_mask[t].then(|| [traj[3 * t], traj[3 * t + 1], traj[3 * t + 2]]);
         if let Some(target) = traj_point {
-            let p = root(t);
             let d = [
-                (p[0] - target[0]) / unit,
-                (p[1] - target[1]) / unit,
-                (p[2] - target[2]) / unit,
+                (root[0] - target[0]) / unit,
+                (root[1] - target[1]) / unit,
+                (root[2] - target[2]) / unit,
             ];
             let n = dot3(d, d).sqrt();
             traj_sum += f64::from(n);
             traj_n += 1;
-            if n > 0.0 {
-                traj_dirs[t] = [d[0] / n, d[1] / n, d[2] / n];
-            }
+            traj_dirs[t] = if n > 0.0 {
+                [d[0] / n, d[1] / n, d[2] / n]
+            } else {
+                [0.0; 3]
+            };
         }
-        if c.pose_mask[[b, t]] {
-            let pose = c.pose.slice(ndarray::s![b, t, .., ..]);
-            let pose = pose.as_standard_layout();
-            let pose = pose.as_slice().expect("standard layout is contiguous");
-            let pose_root = [pose[0], pose[1], pose[2]];
-            let delta = align_offset(root(t), pose_root, traj_point);
+        if pose_mask[t] {
+            let frame = &pose[t * 3 * n_joints..(t + 1) * 3 * n_joints];
+            let delta = align_offset(root, [frame[0], frame[1], frame[2]], traj_point);
             let mut frame_sum = 0.0f64;
-            for (j, target) in pose.chunks_exact(3).enumerate() {
-                let p = joints[t * n_joints + j];
+            let gt = &mut g[t * n_joints..(t + 1) * n_joints];
+            for ((target, p), dir) in frame
+                .chunks_exact(3)
+                .zip(&joints[t * n_joints..(t + 1) * n_joints])
+                .zip(gt)
+            {
                 let e = [
                     (target[0] + delta[0] - p[0]) / unit,
                     (target[1] + delta[1] - p[1]) / unit,
@@ -289,7 +370,7 @@ fn ikmo_loss(
                 let n = dot3(e, e).sqrt();
                 frame_sum += f64::from(n);
                 if n > 0.0 {
-                    pose_dirs[t * n_joints + j] = [e[0] / n, e[1] / n, e[2] / n];
+                    *dir = [e[0] / n, e[1] / n, e[2] / n];
                 }
             }
             pose_sum += frame_sum / n_joints as f64;
@@ -308,36 +389,30 @@ fn ikmo_loss(
     };
     let alpha = adaptive_alpha(l_traj, l_pose);
 
-    if traj_n > 0 {
-        let w = (alpha / traj_n as f64) as f32 / unit;
-        for t in 0..frames {
-            let d = traj_dirs[t];
-            let gt = &mut g[t * n_joints];
-            for k in 0..3 {
-                gt[k] += w * d[k];
-            }
-        }
-    }
     if pose_n > 0 {
         let w = ((1.0 - alpha) / (pose_n as f64 * n_joints as f64)) as f32 / unit;
-        for t in 0..frames {
-            if !c.pose_mask[[b, t]] {
-                continue;
-            }
+        for t in (0..frames).filter(|&t| pose_mask[t]) {
             let (mut sx, mut sz) = (0.0f32, 0.0f32);
-            for j in 0..n_joints {
-                let n = pose_dirs[t * n_joints + j];
-                let gj = &mut g[t * n_joints + j];
-                for k in 0..3 {
-                    gj[k] -= w * n[k];
-                }
+            let gt = &mut g[t * n_joints..(t + 1) * n_joints];
+            for gj in gt.iter_mut() {
+                let n = *gj;
+                *gj = [-w * n[0], -w * n[1], -w * n[2]];
                 sx += n[0];
                 sz += n[2];
             }
-            if !c.traj_mask[[b, t]] {
+            if !traj_mask[t] {
                 // Align moved the pose with the generated root's x/z.
-                g[t * n_joints][0] += w * sx;
-                g[t * n_joints][2] += w * sz;
+                gt[0][0] += w * sx;
+                gt[0][2] += w * sz;
+            }
+        }
+    }
+    if traj_n > 0 {
+        let w = (alpha / traj_n as f64) as f32 / unit;
+        for t in (0..frames).filter(|&t| traj_mask[t]) {
+            let (d, gt) = (traj_dirs[t], &mut g[t * n_joints]);
+            for k in 0..3 {
+                gt[k] += w * d[k];
             }
         }
     }
@@ -353,17 +428,21 @@ fn denormalise_into(
     std: &[f32],
     x: &mut [f32],
 ) -> Result<()> {
+    // An all-ones exponent is NaN or ±inf. OR-ing the tests of a row (instead of `all`,
+    // which stops early) lets the compiler test eight values at once.
+    const EXPONENT: u32 = 0x7f80_0000;
     let (dim, used) = (zb.shape()[1], mean.len());
     let zb = zb.as_standard_layout();
     let z = zb.as_slice().expect("standard layout is contiguous");
     for (t, out) in x.chunks_exact_mut(used).enumerate() {
         let zt = &z[t * dim..t * dim + used];
-        let mut finite = true;
         for (((o, &v), &m), &s) in out.iter_mut().zip(zt).zip(mean).zip(std) {
             *o = v * s + m;
-            finite &= v.is_finite();
         }
-        if !finite {
+        let bad = zt
+            .iter()
+            .fold(false, |acc, v| acc | (v.to_bits() & EXPONENT == EXPONENT));
+        if bad {
             let d = zt
                 .iter()
                 .position(|v| !v.is_finite())
@@ -404,40 +483,44 @@ fn check_stats(
 /// Per-sequence loss terms `(first, second, weight)` of a loss front-end.
 type Terms = (f32, f32, f32);
 
-/// Loss terms of one de-normalised sequence `x` (`[T, used]`) and `∂L/∂x` written into `dx`
-/// (`[T, used]`; the other dims of the features get no gradient).
-fn sequence_grad<F>(
+/// A loss front-end: sequence `b`'s loss terms from its forward pass, writing `∂L/∂joints`
+/// into the zeroed `[T * J]` buffer, with a `[T]` buffer as scratch.
+trait LossFn: Fn(usize, &Forward, &mut [[f32; 3]], &mut [[f32; 3]]) -> Terms {}
+impl<F: Fn(usize, &Forward, &mut [[f32; 3]], &mut [[f32; 3]]) -> Terms> LossFn for F {}
+
+/// Loss terms of the de-normalised sequence in `ws.x` (`[T, used]`), with `∂L/∂x` left in
+/// `ws.dx` (`[T, used]`; the other dims of the features get no gradient).
+fn sequence_grad(
     b: usize,
-    x: &[f32],
+    ws: &mut Workspace,
     used: usize,
     n_joints: usize,
-    loss: &F,
-    dx: &mut [f32],
-) -> Terms
-where
-    F: Fn(usize, &Forward, &mut [[f32; 3]]) -> Terms,
-{
-    let frames = x.len() / used;
-    let fwd = forward(x, used, frames, n_joints);
-    let mut g = vec![[0.0f32; 3]; frames * n_joints];
-    let terms = loss(b, &fwd, &mut g);
-    dx.fill(0.0);
-    let dx = ArrayViewMut2::from_shape((frames, used), dx).expect("dx holds [T, used]");
-    backward(x, used, frames, n_joints, &fwd, &g, dx);
+    loss: &impl LossFn,
+) -> Terms {
+    forward(&ws.x, used, n_joints, &mut ws.fwd);
+    ws.g.fill([0.0; 3]);
+    let terms = loss(b, &ws.fwd, &mut ws.g, &mut ws.frame);
+    ws.dx.fill(0.0);
+    backward(
+        &ws.x,
+        used,
+        n_joints,
+        &ws.fwd,
+        &ws.g,
+        &mut ws.heading,
+        &mut ws.dx,
+    );
     terms
 }
 
 /// Runs `loss` on every sequence in parallel and back-propagates its joint gradient to `z`.
-fn batched<F>(
+fn batched(
     z: ArrayView3<f32>,
     mean: ArrayView1<f32>,
     std: ArrayView1<f32>,
     skel: &Skeleton,
-    loss: F,
-) -> Result<(Vec<Terms>, Array3<f32>)>
-where
-    F: Fn(usize, &Forward, &mut [[f32; 3]]) -> Terms + Sync,
-{
+    loss: impl LossFn + Sync,
+) -> Result<(Vec<Terms>, Array3<f32>)> {
     let (batch, frames, dim) = z.dim();
     let used = skel.layout().position_dims();
     let n_joints = skel.n_joints();
@@ -445,25 +528,28 @@ where
         mean.slice(ndarray::s![..used]).to_vec(),
         std.slice(ndarray::s![..used]).to_vec(),
     );
-    let mut grad = Array3::<f32>::zeros((batch, frames, dim));
+    // Zeroed in parallel: a serial memset of the [B, T, D] output was a sixth of the kernel.
+    let mut grad = Vec::with_capacity(batch * frames * dim);
+    grad.par_extend(rayon::iter::repeat_n(0.0f32, batch * frames * dim));
     let results: Vec<Terms> = grad
-        .axis_iter_mut(Axis(0))
-        .into_par_iter()
+        .par_chunks_mut(frames * dim)
         .zip(z.axis_iter(Axis(0)).into_par_iter())
         .enumerate()
-        .map(|(b, (mut gz, zb))| -> Result<Terms> {
-            let mut x = vec![0.0f32; frames * used];
-            denormalise_into(b, zb, &mean_used, &std_used, &mut x)?;
-            let mut dx = vec![0.0f32; frames * used];
-            let terms = sequence_grad(b, &x, used, n_joints, &loss, &mut dx);
-            for (mut row, dxt) in gz.outer_iter_mut().zip(dx.chunks_exact(used)) {
-                for d in 0..used {
-                    row[d] = dxt[d] * std_used[d];
+        .map_init(
+            || Workspace::new(frames, used, n_joints),
+            |ws, (b, (gz, zb))| -> Result<Terms> {
+                denormalise_into(b, zb, &mean_used, &std_used, &mut ws.x)?;
+                let terms = sequence_grad(b, ws, used, n_joints, &loss);
+                for (row, dxt) in gz.chunks_exact_mut(dim).zip(ws.dx.chunks_exact(used)) {
+                    for ((o, &g), &s) in row.iter_mut().zip(dxt).zip(&std_used) {
+                        *o = g * s;
+                    }
                 }
-            }
-            Ok(terms)
-        })
+                Ok(terms)
+            },
+        )
         .collect::<Result<_>>()?;
+    let grad = Array3::from_shape_vec((batch, frames, dim), grad).expect("B * T * D values");
     Ok((results, grad))
 }
 
@@ -482,8 +568,8 @@ pub fn guidance_loss_grad(
     check_stats(&z, &mean, &std, skel)?;
     let (batch, frames, _) = z.dim();
     check_controls(controls, batch, frames, skel.n_joints())?;
-    let (results, grad) = batched(z, mean, std, skel, |b, fwd, g| {
-        ikmo_loss(b, fwd, skel, controls, g)
+    let (results, grad) = batched(z, mean, std, skel, |b, fwd, g, scratch| {
+        ikmo_loss(b, fwd, skel, controls, g, scratch)
     })?;
     let pick =
         |f: fn(&(f32, f32, f32)) -> f32| Array1::from(results.iter().map(f).collect::<Vec<_>>());
@@ -512,7 +598,7 @@ pub fn joint_loss_grad(
     check_stats(&z, &mean, &std, skel)?;
     let (batch, frames, _) = z.dim();
     check_joint_targets(hint, mask, batch, frames, skel.n_joints())?;
-    let (results, grad) = batched(z, mean, std, skel, |b, fwd, g| {
+    let (results, grad) = batched(z, mean, std, skel, |b, fwd, g, _| {
         joints_loss(b, fwd, skel, hint, mask, g)
     })?;
     Ok((
@@ -555,7 +641,8 @@ fn check_joint_targets(
     Ok(())
 }
 
-/// OmniControl's loss of one sequence and `∂L/∂joints`; returns `(L, 0, 0)`.
+/// OmniControl's loss of one sequence; writes `∂L/∂joints` into `g` (zeroed by the
+/// caller); returns `(L, 0, 0)`.
 fn joints_loss(
     b: usize,
     fwd: &Forward,
@@ -564,25 +651,22 @@ fn joints_loss(
     mask: ArrayView3<bool>,
     g: &mut [[f32; 3]],
 ) -> Terms {
-    let n_joints = skel.n_joints();
+    const MSG: &str = "sequence_of gives row-major arrays";
     let unit = skel.units_per_metre;
+    let (hint, mask) = (sequence_of(hint, b), sequence_of(mask, b));
+    let (hint, mask) = (hint.as_slice().expect(MSG), mask.as_slice().expect(MSG));
     let mut total = 0.0f64;
-    for t in 0..fwd.rot.len() {
-        for j in 0..n_joints {
-            if !mask[[b, t, j]] {
-                continue;
-            }
-            let p = fwd.joints[t * n_joints + j];
-            let d = [
-                (p[0] - hint[[b, t, j, 0]]) / unit,
-                (p[1] - hint[[b, t, j, 1]]) / unit,
-                (p[2] - hint[[b, t, j, 2]]) / unit,
-            ];
-            let n = dot3(d, d).sqrt();
-            total += f64::from(n);
-            if n > 0.0 {
-                g[t * n_joints + j] = [d[0] / n / unit, d[1] / n / unit, d[2] / n / unit];
-            }
+    for (i, _) in mask.iter().enumerate().filter(|(_, &on)| on) {
+        let (p, h) = (fwd.joints[i], &hint[3 * i..3 * i + 3]);
+        let d = [
+            (p[0] - h[0]) / unit,
+            (p[1] - h[1]) / unit,
+            (p[2] - h[2]) / unit,
+        ];
+        let n = dot3(d, d).sqrt();
+        total += f64::from(n);
+        if n > 0.0 {
+            g[i] = [d[0] / n / unit, d[1] / n / unit, d[2] / n / unit];
         }
     }
     (total as f32, 0.0, 0.0)
@@ -735,7 +819,7 @@ pub fn descend(
     descent: &Descent,
 ) -> Result<(Array1<f32>, Array1<f32>)> {
     check_stats(&z.view(), &mean, &std, skel)?;
-    let (batch, frames, _) = z.dim();
+    let (batch, frames, dim) = z.dim();
     let n_joints = skel.n_joints();
     match objective {
         Objective::Ikmo(c) => check_controls(c, batch, frames, n_joints)?,
@@ -773,28 +857,31 @@ pub fn descend(
         mean.slice(ndarray::s![..used]).to_vec(),
         std.slice(ndarray::s![..used]).to_vec(),
     );
-    let loss = |b: usize, fwd: &Forward, g: &mut [[f32; 3]]| match objective {
-        Objective::Ikmo(c) => ikmo_loss(b, fwd, skel, c, g),
-        Objective::Joints { hint, mask } => joints_loss(b, fwd, skel, *hint, *mask, g),
-    };
+    let loss =
+        |b: usize, fwd: &Forward, g: &mut [[f32; 3]], scratch: &mut [[f32; 3]]| match objective {
+            Objective::Ikmo(c) => ikmo_loss(b, fwd, skel, c, g, scratch),
+            Objective::Joints { hint, mask } => joints_loss(b, fwd, skel, *hint, *mask, g),
+        };
     let terms: Vec<Terms> = z
         .axis_iter_mut(Axis(0))
         .into_par_iter()
         .enumerate()
         .map(|(b, mut zb)| -> Result<Terms> {
-            let mut x = vec![0.0f32; frames * used];
-            let mut dx = vec![0.0f32; frames * used];
+            let mut ws = Workspace::new(frames, used, n_joints);
             let mut smoothed = vec![0.0f32; frames * used];
             let mut terms = (0.0, 0.0, 0.0);
-            let precondition = descent.precondition.map(|p| p.index_axis_move(Axis(0), b));
+            let precondition = descent.precondition.map(|p| sequence_of(p, b));
+            let precondition = precondition
+                .as_ref()
+                .map(|p| p.as_slice().expect("sequence_of gives row-major arrays"));
             let smoothing = (descent.smooth_frames > 0.0).then(|| {
                 let (controlled, keyframes): (Vec<bool>, Vec<bool>) =
                     (0..frames).map(|t| objective.frame_controls(b, t)).unzip();
                 TemporalSmoothing::new(descent.smooth_frames, &controlled, &keyframes)
             });
             for i in 0..descent.iters {
-                denormalise_into(b, zb.view(), &mean_used, &std_used, &mut x)?;
-                terms = sequence_grad(b, &x, used, n_joints, &loss, &mut dx);
+                denormalise_into(b, zb.view(), &mean_used, &std_used, &mut ws.x)?;
+                terms = sequence_grad(b, &mut ws, used, n_joints, &loss);
                 // As numpy computes `step * (1 - i/iters)`: the factor in f64, rounded once.
                 let factor = if descent.anneal {
                     (1.0 - i as f64 / descent.iters as f64) as f32
@@ -802,26 +889,33 @@ pub fn descend(
                     1.0
                 };
                 let k = descent.step[b] * factor;
-                for (t, dxt) in dx.chunks_exact_mut(used).enumerate() {
-                    for d in 0..used {
-                        let mut g = dxt[d] * std_used[d];
-                        if let Some(p) = &precondition {
-                            g *= p[[t, d]];
+                let dx = &mut ws.dx;
+                match precondition {
+                    Some(p) => {
+                        for (dxt, pt) in dx.chunks_exact_mut(used).zip(p.chunks_exact(dim)) {
+                            for ((g, &s), &q) in dxt.iter_mut().zip(&std_used).zip(pt) {
+                                *g = *g * s * q;
+                            }
                         }
-                        dxt[d] = g;
+                    }
+                    None => {
+                        for dxt in dx.chunks_exact_mut(used) {
+                            for (g, &s) in dxt.iter_mut().zip(&std_used) {
+                                *g *= s;
+                            }
+                        }
                     }
                 }
                 let update = match &smoothing {
                     Some(sm) => {
-                        sm.apply(&dx, used, &mut smoothed);
+                        sm.apply(dx, used, &mut smoothed);
                         &smoothed
                     }
-                    None => &dx,
+                    None => &*dx,
                 };
-                for (t, ut) in update.chunks_exact(used).enumerate() {
-                    let mut row = zb.row_mut(t);
-                    for d in 0..used {
-                        row[d] -= k * ut[d];
+                for (mut row, ut) in zb.outer_iter_mut().zip(update.chunks_exact(used)) {
+                    for (o, &u) in row.iter_mut().zip(ut) {
+                        *o -= k * u;
                     }
                 }
             }
