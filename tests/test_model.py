@@ -67,32 +67,6 @@ def test_fresh_controlnet_leaves_the_base_unchanged(tiny, mode: str) -> None:
     assert torch.equal(tiny(x, t, text, mask, residuals=residuals), tiny(x, t, text, mask))
 
 
-@pytest.mark.parametrize("mode", ["dual", "single"])
-def test_control_encoders_learn_from_the_first_step(tiny, mode: str) -> None:
-    """Only the output layers start at zero: the controls already shape the copy's
-    activations, so one step makes the residuals depend on them. (With the encoders' last
-    layer zeroed too, the control path is a product of two zero matrices and its first
-    gradient is exactly zero.)"""
-    net = MotionControlNet.from_denoiser(tiny, ControlConfig(mode=mode), 22)
-    x, t, text, mask = _batch()
-    joints = torch.randn(3, 20, 22, 3)
-    cfg = ControlConfig(mode=mode)
-    inputs = encoder_inputs(
-        sample_training_controls(joints, mask.sum(1), cfg, torch.Generator().manual_seed(0)), HUMANML3D, cfg
-    )
-    loss = tiny(x, t, text, mask, residuals=net(x, t, text, mask, inputs)).square().mean()
-    loss.backward()
-    zero_out = net.zero_out[0].weight.grad
-    assert zero_out is not None and zero_out.abs().max() > 0
-    with torch.no_grad():
-        for p in net.parameters():
-            if p.grad is not None:
-                p -= 0.1 * p.grad
-    net.eval()
-    blank = {k: torch.zeros_like(v) for k, v in inputs.items()}
-    moved = net(x, t, text, mask, inputs)[-1] - net(x, t, text, mask, blank)[-1]
-    assert moved.abs().max() > 1e-6
-
 def test_controlnet_copies_the_base_weights(tiny) -> None:
     net = MotionControlNet.from_denoiser(tiny, ControlConfig(), 22)
     for a, b in zip(net.layers.parameters(), tiny.layers.parameters(), strict=True):

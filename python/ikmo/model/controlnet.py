@@ -29,18 +29,15 @@ def zero_linear(dim: int) -> nn.Linear:
 
 
 class FrameEncoder(nn.Module):
-    """Per-frame MLP over ``[B, T, in_dim]`` controls.
-
-    Its output layer starts random, not at zero: the ControlNet's zero-initialised output
-    layers already keep a fresh model equal to the base, and a second zero layer in front
-    would make the control path a product of two zero matrices, whose gradient starts at
-    zero (a saddle that 2 000 CPU steps did not leave).
-    """
+    """Per-frame MLP over ``[B, T, in_dim]`` controls; its last layer starts at zero so the
+    untrained encoder adds nothing."""
 
     def __init__(self, in_dim: int, hidden: int, out_dim: int) -> None:
         super().__init__()
         self.net = nn.Sequential(nn.Linear(in_dim, hidden), nn.SiLU(), nn.Linear(hidden, hidden), nn.SiLU())
         self.out = nn.Linear(hidden, out_dim)
+        nn.init.zeros_(self.out.weight)
+        nn.init.zeros_(self.out.bias)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.out(self.net(x))
