@@ -193,8 +193,8 @@ struct Forward {
 }
 
 /// Working memory of one sequence's forward, loss and backward passes, allocated once per
-/// rayon job (or per sequence of [`descend`]) and reused: Motion Optimization runs thousands
-/// of passes per sample, and fresh zeroed buffers for each cost as much as the arithmetic.
+/// rayon job (or per sequence of [`descend`]) and reused, so no pass allocates: Motion
+/// Optimization runs thousands of passes per sample.
 struct Workspace {
     /// De-normalised position dims `[T, used]`.
     x: Vec<f32>,

@@ -49,7 +49,10 @@ class GuidanceConfig:
     scale_with_stride: bool = True
     anneal_late: bool = True  # in late steps, shrink the step linearly to zero so the iterates settle
     density_scaled: bool = True  # every control pulls as hard however many there are (see density_scale)
-    rotation_scale: float = 0.1  # extra factor on the root's rotational velocity (its steps turn everything after)
+    # Extra factor on the root's rotational velocity: its steps turn every later frame, so full
+    # steps overshoot. 0.1 kept the body from turning along a curved path: on the README's circle
+    # it faced 55° off the direction of travel on average (crab-walking), at 0.5 18°.
+    rotation_scale: float = 0.5
     smooth_frames: float = 3.0  # spread each update over neighbouring frames (Gaussian σ, frames; 0: off)
     objective: str = "ikmo"  # "ikmo" (L_traj + L_pose with Align) or "joints" (OmniControl)
     backend: str = "auto"  # "auto", "rust" or "torch"
