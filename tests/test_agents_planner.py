@@ -116,8 +116,10 @@ def test_cli_schema_and_plan(tmp_path: Path) -> None:
 
 
 def test_cli_errors_are_one_clear_line(tmp_path: Path) -> None:
-    res = CliRunner().invoke(app, ["plan", "--text", "walk", "--keyframe", str(tmp_path / "none.jpg@4"), "-o", str(tmp_path / "s.json")])
+    deep = tmp_path / ("a_folder_with_a_long_name_" * 4)  # a path longer than the terminal is wide
+    res = CliRunner().invoke(app, ["plan", "--text", "walk", "--keyframe", str(deep / "none.jpg@4"), "-o", str(tmp_path / "s.json")])
     assert res.exit_code == 1 and "not found" in res.output and "Traceback" not in res.output
+    assert res.output.strip().count("\n") == 0, res.output
     assert not (tmp_path / "s.json").exists()
 
 

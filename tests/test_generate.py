@@ -104,3 +104,11 @@ def test_missing_and_foreign_checkpoints(tiny_model, tmp_path) -> None:
     assert res.exit_code == 2
     assert "another architecture" in res.output
     assert not out.exists()
+
+
+def test_errors_print_as_one_literal_line(capsys) -> None:
+    from ikmo.errors import print_error
+
+    print_error(ValueError(f"pose: expected [B, T, 22, 3] in {'/a/long/folder' * 20}/poses.npy, got [1, 5]"))
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "[B, T, 22, 3]" in err and err.startswith("error: "), err

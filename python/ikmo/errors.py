@@ -33,3 +33,13 @@ class SpecError(IkmoError, ValueError):
 
 class MissingResourceError(IkmoError, FileNotFoundError):
     """A file the user must supply (weights, SMPL model, GloVe, ...) is not where we looked."""
+
+
+def print_error(error: BaseException) -> None:
+    """``error: <message>`` on stderr, for the command-line tools: one line however long (rich
+    would wrap a long path at the terminal width, mid-message) and the message taken
+    literally (it often quotes shapes such as ``[B, T, 3]``, which rich would read as markup)."""
+    from rich.console import Console
+    from rich.markup import escape
+
+    Console(stderr=True, soft_wrap=True).print(f"[bold red]error:[/] {escape(str(error))}", highlight=False)

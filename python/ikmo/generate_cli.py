@@ -33,7 +33,7 @@ def generate(
     """Generate motion with the shipped default model (or --model) from text, a path and keyframes."""
     from rich.console import Console
 
-    from ikmo.errors import IkmoError
+    from ikmo.errors import IkmoError, print_error
     from ikmo.generate import (
         build_spec,
         generate_motions,
@@ -59,7 +59,7 @@ def generate(
         motions = generate_motions(motion_spec, pipeline, samples=samples, options=options, foot_cleanup=foot_cleanup)
         written = write_outputs(motions, out, bvh=bvh, glb=glb, png=png)
     except (IkmoError, ValueError, FileNotFoundError) as e:
-        console.print(f"[bold red]error:[/] {e}")
+        print_error(e)
         raise typer.Exit(2) from None
     if not quiet:
         secs = motions[0].meta["seconds_per_motion"]

@@ -32,7 +32,7 @@ def plan_command(
     """Turn text, keyframe images/poses, a path and/or a video into one validated MotionSpec."""
     from rich.console import Console
 
-    from ikmo.errors import IkmoError
+    from ikmo.errors import IkmoError, print_error
 
     console = Console(stderr=True)
     try:
@@ -67,7 +67,7 @@ def plan_command(
             plot_spec(spec, preview)
             console.print(f"preview: {preview}")
     except IkmoError as e:
-        console.print(f"[red]error:[/] {e}")
+        print_error(e)
         raise typer.Exit(1) from None
 
 

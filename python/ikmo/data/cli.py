@@ -13,9 +13,9 @@ data_app = typer.Typer(
 
 
 def _fail(e: Exception) -> None:
-    from rich.console import Console
+    from ikmo.errors import print_error
 
-    Console(stderr=True).print(f"[bold red]error:[/] {e}", highlight=False, markup=True)
+    print_error(e)
     raise typer.Exit(2)
 
 

@@ -10,10 +10,9 @@ import typer
 
 
 def _fail(e: Exception) -> None:
-    from rich.console import Console
-    from rich.markup import escape
+    from ikmo.errors import print_error
 
-    Console(stderr=True).print(f"[bold red]error:[/] {escape(str(e))}", highlight=False)
+    print_error(e)
     raise typer.Exit(2)
 
 
