@@ -16,7 +16,8 @@ breaking the motion:
   ``early_iters``; a step of a respaced chain runs the iterations of all the original steps
   it spans, and the last step (t = 0, after the last denoiser call) is a refinement of
   ``final_iters`` iterations at the floor step ``τσ²_min``, annealed to zero. Every sampler
-  therefore ends with the same refinement, which is what makes 10, 100 and 1000 steps agree.
+  therefore ends with the same refinement, which keeps 10, 100 and 1000 steps within a few
+  millimetres of each other (measured: 100 steps 21–24 % more accurate than 1000).
 
 The single-mechanism baseline (``objective="joints"``) uses OmniControl's loss instead: the
 summed distance of the controlled joints to global targets (pelvis on trajectory frames,
