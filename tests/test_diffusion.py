@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import pytest
 import torch
 
@@ -92,3 +94,22 @@ def test_add_noise_statistics(schedule) -> None:
 def test_unknown_schedule() -> None:
     with pytest.raises(ValueError, match="cosine"):
         NoiseSchedule.named("sigmoid", 1000)
+
+
+def test_guidance_variance_is_the_posterior_variance_of_a_step_of_at_least_the_stride(schedule) -> None:
+    """Coarse respaced steps keep their own posterior variance; finer ones (the full chain) get
+    that of a step of ``min_stride`` original steps, so both guide their noisy start alike."""
+    scheduler = DiffusionScheduler(schedule, eta=1.0)
+    coarse = scheduler.set_timesteps(10).tolist()
+    x = torch.zeros(1, 4, 3)
+    for t, t_next in itertools.pairwise(coarse):
+        _, var = scheduler.posterior(x, t, x)
+        assert scheduler.guidance_variance(t, t_next, 10) == pytest.approx(float(var[0]), rel=1e-5)
+    full = DiffusionScheduler(schedule, eta=1.0)
+    full.set_timesteps()
+    ab = schedule.alphas_cumprod
+    t = 500
+    expected = (1 - ab[t - 10]) / (1 - ab[t]) * (1 - ab[t] / ab[t - 10])
+    assert full.guidance_variance(t, t - 1, 10) == pytest.approx(float(expected), rel=1e-5)
+    assert full.guidance_variance(t, t - 1, 1) == pytest.approx(float(full.posterior(x, t, x)[1][0]), rel=1e-5)
+    assert full.guidance_variance(0, -1, 10) == 0.0  # the last step adds no noise

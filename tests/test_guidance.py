@@ -62,8 +62,9 @@ def _final_losses(setup, cfg: GuidanceConfig, traj_frames, pose_frames) -> tuple
     controls = _controls(target, traj_frames, pose_frames)
     mo = MotionOptimization(cfg, controls, mean, std, HUMANML3D)
     x = start.clone()
-    for t in (900, 600, 300, 100, 5):  # four early steps and one late one (annealed)
-        x = mo(x, torch.tensor([0.05 if t > 10 else 0.01]), t)
+    # Four early steps, then the step landing on t = 0, which runs the late block (annealed).
+    for t, t_next in ((900, None), (600, None), (300, None), (100, None), (5, 0)):
+        x = mo(x, torch.tensor([0.05 if t > 10 else 0.01]), t, t_next)
     res = kin.guidance_loss_grad(x.numpy(), mean.numpy(), std.numpy(), controls.traj.numpy(), controls.traj_mask.numpy(),
                                  controls.poses.numpy(), controls.pose_mask.numpy())  # fmt: skip
     return float(res.l_traj[0]), float(res.l_pose[0])
@@ -87,7 +88,7 @@ def test_a_single_keyframe_is_reached(setup) -> None:
 
 
 @pytest.mark.parametrize("objective", ["ikmo", "joints"])
-@pytest.mark.parametrize("t", [500, 5])  # an early step, and a late annealed one
+@pytest.mark.parametrize("t", [500, 5])  # an early step, and the step landing on t = 0 (late block, annealed)
 def test_the_fused_rust_loop_takes_the_same_steps_as_the_torch_loop(setup, objective, t) -> None:
     """``ikmo_kin::descend`` runs the inner loop in one call; it must follow the iterates of
     the reference loop (one torch-twin gradient per step) step for step."""
@@ -101,7 +102,7 @@ def test_the_fused_rust_loop_takes_the_same_steps_as_the_torch_loop(setup, objec
         tau = 20.0 if objective == "ikmo" else 1.0
         cfg = GuidanceConfig(objective=objective, tau=tau, early_iters=7, late_iters=9, min_variance=0.01, backend=backend)
         mo = MotionOptimization(cfg, controls, mean, std, HUMANML3D)
-        out[backend] = (mo(x0.clone(), var, t), mo.last_losses)
+        out[backend] = (mo(x0.clone(), var, t, 0 if t < 10 else None), mo.last_losses)
     moved = (out["torch"][0] - x0).abs().max()
     assert moved > 1e-3  # the steps did something
     np.testing.assert_allclose(out["rust"][0].numpy(), out["torch"][0].numpy(), atol=1e-4 * float(moved) + 1e-6)
@@ -138,3 +139,41 @@ def test_the_rotational_velocity_takes_damped_steps(setup) -> None:
 def test_a_bad_preconditioner_setting_is_refused_by_name(field, value) -> None:
     with pytest.raises(ValueError, match=field):
         GuidanceConfig(**{field: value})
+
+
+@pytest.mark.parametrize("steps", [2, 10, 100, 1000])
+def test_every_sampler_runs_the_same_iterations_in_the_same_places(setup, steps) -> None:
+    """The late block lands, whole and annealed, on the step before t = 0 and the refinement
+    on t = 0, whatever the number of steps; the early iterations add up to the full chain's."""
+    from ikmo.diffusion.schedule import NoiseSchedule
+    from ikmo.diffusion.scheduler import DiffusionScheduler
+
+    mean, std, target, _ = setup
+    cfg = GuidanceConfig(early_iters=3, late_iters=50, late_t=10, final_iters=700)
+    mo = MotionOptimization(cfg, _controls(target, [3], [10]), mean, std, HUMANML3D)
+    schedule = DiffusionScheduler(NoiseSchedule.named("cosine", 1000)).set_timesteps(steps).tolist()
+    pairs = list(zip(schedule, [*schedule[1:], -1], strict=True))
+    iters = [mo.iterations(t, t_next) for t, t_next in pairs]
+    annealed = [mo.annealed(t, t_next) for t, t_next in pairs]
+    early_steps = 999 - (cfg.late_t - 1)  # original steps 10..999
+    assert sum(iters) == early_steps * 3 + (cfg.late_t - 1) * 50 + 700
+    landing = [i for i, (_, t_next) in enumerate(pairs) if t_next in (0, -1)]
+    assert annealed == [i in landing for i in range(len(pairs))]
+    assert iters[-1] == 700 and iters[-2] == (cfg.late_t - 1) * 50 + max(schedule[-2] - (cfg.late_t - 1), 0) * 3
+
+
+def test_smoothing_keeps_each_controlled_frame_s_own_update(setup) -> None:
+    """Dense controls pass through unmixed (averaging them low-passed their detail away); a
+    lone keyframe keeps its update and its uncontrolled neighbours follow it."""
+    mean, std, target, _ = setup
+    update = torch.randn(1, FRAMES, 263, generator=torch.Generator().manual_seed(1))
+    dense = list(range(FRAMES))
+    mo = MotionOptimization(GuidanceConfig(smooth_frames=3.0), _controls(target, dense, dense), mean, std, HUMANML3D)
+    torch.testing.assert_close(mo.smoothed(update), update)
+    lone = torch.zeros_like(update)
+    lone[0, 20] = update[0, 20]
+    mo = MotionOptimization(GuidanceConfig(smooth_frames=3.0), _controls(target, [20], [20]), mean, std, HUMANML3D)
+    out = mo.smoothed(lone)
+    torch.testing.assert_close(out[0, 20], lone[0, 20])
+    torch.testing.assert_close(out[0, 22, 3:], np.exp(-4 / 18) * lone[0, 20, 3:])
+    assert torch.all(out[0, 22, :3] == 0)  # root velocities are not spread

@@ -150,7 +150,10 @@ class IKMoPipeline:
             t_next = schedule[i + 1] if i + 1 < len(schedule) else -1
 
             def hook(mean: torch.Tensor, var: torch.Tensor, t: int = t, t_next: int = t_next) -> torch.Tensor:
-                return guide(mean, var, t, t_next) if guide is not None else mean
+                if guide is None:
+                    return mean
+                stride = guide.cfg.variance_stride
+                return guide(mean, torch.full_like(var, scheduler.guidance_variance(t, t_next, stride)), t, t_next)
 
             out = scheduler.step(x0, t, x, generator=generator, mean_hook=hook)
             x = out.prev_sample

@@ -725,19 +725,23 @@ pub const ROOT_VELOCITY_DIMS: usize = 3;
 /// Feature dim of the root height in both layouts; the joint positions follow it.
 const ROOT_HEIGHT_DIM: usize = 3;
 
-/// Temporal smoothing of a `[T, D]` update: `u'(t) = Σ_s w(t−s) u(s) / max(1, Σ_s w(t−s) m(s))`
-/// with `w(d) = exp(−d²/2σ²)` (peak 1, cut at 3σ) and `m` the frames whose controls move
-/// those dims (any control for the root height, keyframes for the joint positions). A lone
-/// keyframe's own frame keeps its full update and its neighbours follow with decaying
-/// weight, so the motion bends toward the target instead of popping at that one frame;
-/// dividing by the smoothed count of controls keeps dense controls from summing their
-/// neighbours' updates into a larger step. The root velocities are not smoothed: their
+/// Temporal smoothing of a `[T, D]` update: a frame `t` whose controls move those dims
+/// (`m(t)`: any control for the root height, a keyframe for the joint positions) keeps its
+/// own update, and every other frame takes `u'(t) = Σ_s w(t−s) u(s) / max(1, Σ_s w(t−s) m(s))`
+/// with `w(d) = exp(−d²/2σ²)` (peak 1, cut at 3σ). A lone keyframe moves by its full update
+/// and its neighbours follow with decaying weight, so the motion bends toward the target
+/// instead of popping at that one frame; dividing by the smoothed count of controls keeps
+/// the frames between dense controls from summing their updates into a larger step.
+/// Controlled frames are not averaged with each other: that low-passed dense controls, whose
+/// frame-to-frame detail then never converged. The root velocities are not smoothed: their
 /// gradient already sums the errors of every later frame (a ramp, not a pop).
 #[derive(Debug, Clone)]
 pub struct TemporalSmoothing {
     weights: Vec<f32>,
     height_norm: Vec<f32>,
     local_norm: Vec<f32>,
+    controlled: Vec<bool>,
+    keyframes: Vec<bool>,
 }
 
 impl TemporalSmoothing {
@@ -767,6 +771,8 @@ impl TemporalSmoothing {
             height_norm: norm(controlled),
             local_norm: norm(keyframes),
             weights,
+            controlled: controlled.to_vec(),
+            keyframes: keyframes.to_vec(),
         }
     }
 
@@ -788,11 +794,28 @@ impl TemporalSmoothing {
             for t in lo..=hi {
                 let w = self.weights[t.abs_diff(s)];
                 let dst = &mut out[t * width + ROOT_HEIGHT_DIM..(t + 1) * width];
-                dst[0] += w * self.height_norm[t] * src[0];
-                let wl = w * self.local_norm[t];
-                for (o, &v) in dst[1..].iter_mut().zip(&src[1..]) {
-                    *o += wl * v;
+                if !self.controlled[t] {
+                    dst[0] += w * self.height_norm[t] * src[0];
                 }
+                if !self.keyframes[t] {
+                    let wl = w * self.local_norm[t];
+                    for (o, &v) in dst[1..].iter_mut().zip(&src[1..]) {
+                        *o += wl * v;
+                    }
+                }
+            }
+        }
+        // Controlled frames keep their own update.
+        for ((dst, src), (&c, &k)) in out
+            .chunks_exact_mut(width)
+            .zip(u.chunks_exact(width))
+            .zip(self.controlled.iter().zip(&self.keyframes))
+        {
+            if c {
+                dst[ROOT_HEIGHT_DIM] = src[ROOT_HEIGHT_DIM];
+            }
+            if k {
+                dst[ROOT_HEIGHT_DIM + 1..].copy_from_slice(&src[ROOT_HEIGHT_DIM + 1..]);
             }
         }
     }
@@ -939,6 +962,37 @@ mod tests {
     fn random(shape: (usize, usize, usize), seed: u64) -> Array3<f32> {
         let mut rng = rand_pcg::Pcg32::seed_from_u64(seed);
         Array3::from_shape_fn(shape, |_| rng.random_range(-0.5..0.5))
+    }
+
+    #[test]
+    fn smoothing_keeps_controlled_frames_own_update_and_spreads_it_to_the_rest() {
+        let (frames, width) = (21, 6);
+        let u: Vec<f32> = (0..frames * width)
+            .map(|i| (i as f32 * 0.37).sin())
+            .collect();
+        // Every frame controlled: nothing is mixed, the update passes through.
+        let all = vec![true; frames];
+        let mut out = vec![0.0; frames * width];
+        TemporalSmoothing::new(3.0, &all, &all).apply(&u, width, &mut out);
+        assert_eq!(out, u);
+        // One keyframe at frame 10 with an update there only: it keeps it, and the frames
+        // around it follow with the Gaussian's weight.
+        let mut lone = vec![0.0; frames * width];
+        lone[10 * width..11 * width].copy_from_slice(&[0.1, 0.2, 0.3, 1.0, 2.0, -1.0]);
+        let marked: Vec<bool> = (0..frames).map(|t| t == 10).collect();
+        TemporalSmoothing::new(3.0, &marked, &marked).apply(&lone, width, &mut out);
+        assert_eq!(&out[10 * width..11 * width], &lone[10 * width..11 * width]);
+        let w = (-4.0f32 / 18.0).exp();
+        for (k, &v) in out[12 * width + ROOT_HEIGHT_DIM..13 * width]
+            .iter()
+            .enumerate()
+        {
+            assert!((v - w * lone[10 * width + ROOT_HEIGHT_DIM + k]).abs() < 1e-6);
+        }
+        // The root velocities are never smoothed.
+        assert!(out[12 * width..12 * width + ROOT_VELOCITY_DIMS]
+            .iter()
+            .all(|&v| v == 0.0));
     }
 
     /// Loss by recovering joints with the forward kernel, for finite differences.

@@ -12,12 +12,16 @@ breaking the motion:
   and the root's rotational velocity is damped (a turn early on swings every later frame).
 * ``S`` (``smooth_frames``): each frame's update is spread over its neighbours with a Gaussian,
   so a keyframe bends the motion toward it instead of making that one frame pop.
-* The schedule: late steps (original t < ``late_t``) get ``late_iters`` iterations instead of
-  ``early_iters``; a step of a respaced chain runs the iterations of all the original steps
-  it spans, and the last step (t = 0, after the last denoiser call) is a refinement of
+* The schedule: each original step t ≥ ``late_t`` counts ``early_iters`` iterations and a
+  step of a respaced chain runs those of all the original steps it spans. The late block
+  (original t < ``late_t``, ``late_iters`` each) is run in one go, annealed, on the step that
+  lands on t = 0, and the last step (t = 0, after the last denoiser call) is a refinement of
   ``final_iters`` iterations at the floor step ``τσ²_min``, annealed to zero. Every sampler
-  therefore ends with the same refinement, which keeps 10, 100 and 1000 steps within a few
-  millimetres of each other (measured: 100 steps 21–24 % more accurate than 1000).
+  therefore ends the same way: one late block, one denoiser call, one refinement. Spreading
+  the late block over the full chain's last nine steps instead let the denoiser calls between
+  them pull the motion back, and left 1000 steps 21–24 % less accurate than 100. σ² is the
+  posterior variance of a reverse step of at least ``variance_stride`` original steps, so the
+  full chain's noisy start is guided as hard as a respaced chain's.
 
 The single-mechanism baseline (``objective="joints"``) uses OmniControl's loss instead: the
 summed distance of the controlled joints to global targets (pelvis on trajectory frames,
@@ -48,7 +52,11 @@ class GuidanceConfig:
     late_t: int = 10
     final_iters: int = 5000  # the last step (t = 0): a refinement after the last denoiser call
     scale_with_stride: bool = True
-    anneal_late: bool = True  # in late steps, shrink the step linearly to zero so the iterates settle
+    # The step's σ² is the posterior variance of a reverse step spanning at least this many
+    # original steps (DiffusionScheduler.guidance_variance): the same strength for 100 and 1000
+    # sampler steps, where the full chain's tiny per-step variances guided its noisy start weakly.
+    variance_stride: int = 10
+    anneal_late: bool = True  # late block and refinement: shrink the step linearly to zero so the iterates settle
     density_scaled: bool = True  # every control pulls as hard however many there are (see density_scale)
     # Extra factor on the root's rotational velocity: its steps turn every later frame, so full
     # steps overshoot. 0.1 kept the body from turning along a curved path: on the README's circle
@@ -65,6 +73,8 @@ class GuidanceConfig:
             raise ValueError(f"guidance rotation_scale: expected a finite factor >= 0, got {self.rotation_scale}")
         if not (math.isfinite(self.smooth_frames) and self.smooth_frames >= 0):
             raise ValueError(f"guidance smooth_frames: expected a finite width >= 0 (frames), got {self.smooth_frames}")
+        if self.variance_stride < 1:
+            raise ValueError(f"guidance variance_stride: expected at least 1 original step, got {self.variance_stride}")
         if self.tau < 0 or self.early_iters < 0 or self.late_iters < 0 or self.final_iters < 0:
             raise ValueError("guidance: tau and iteration counts must be non-negative")
 
@@ -140,17 +150,28 @@ class MotionOptimization:
         """Inner iterations of the reverse step from ``t`` to ``t_next`` (the next timestep
         on the sampler's schedule, -1 after the last; default ``t - 1``, the full chain).
         The last step (``t = 0``) is the refinement after the last denoiser call:
-        ``final_iters``. With ``scale_with_stride`` any other step runs the iterations of
-        every original step it stands for (``t_next+1 .. t``), so every sampler gets the
-        same schedule as the full chain."""
+        ``final_iters``. With ``scale_with_stride`` any other step runs ``early_iters`` for
+        every original step ≥ ``late_t`` it stands for (``t_next+1 .. t``), and the step that
+        lands on t = 0 adds the whole late block, ``late_iters`` for each original
+        t < ``late_t``: every sampler gets the same iterations in the same places."""
         cfg = self.cfg
         if t == 0:
             return cfg.final_iters
         if not cfg.scale_with_stride:
             return cfg.late_iters if t < cfg.late_t else cfg.early_iters
         lo = max(t if t_next is None else t_next + 1, 1)  # the original steps lo..t
-        late = max(0, min(t, cfg.late_t - 1) - lo + 1)
-        return late * cfg.late_iters + (t - lo + 1 - late) * cfg.early_iters
+        late = max(cfg.late_t - 1, 0)  # the original steps 1..late are the late block
+        early = max(0, t - max(lo, late + 1) + 1)
+        return early * cfg.early_iters + (late * cfg.late_iters if lo == 1 else 0)
+
+    def annealed(self, t: int, t_next: int | None = None) -> bool:
+        """Whether the step's size shrinks to zero over its iterations: the steps that hold the
+        late block or the refinement (see :meth:`iterations`)."""
+        if not self.cfg.anneal_late:
+            return False
+        if not self.cfg.scale_with_stride:
+            return t < self.cfg.late_t
+        return t == 0 or (t - 1 if t_next is None else t_next) <= 0
 
     def gradient(self, x: torch.Tensor) -> torch.Tensor:
         """``∇`` of the objective at normalised features ``x [B, T, D]``."""
@@ -221,8 +242,8 @@ class MotionOptimization:
             return mu
         step = self.cfg.tau * variance.clamp(min=self.cfg.min_variance).view(-1, 1, 1).to(mu.dtype)
         # The norm losses have unit-length gradients that never shrink near the target, so a
-        # fixed step keeps circling it; annealing the late steps' step size lets them settle.
-        anneal = self.cfg.anneal_late and t < self.cfg.late_t
+        # fixed step keeps circling it; annealing the late block's step size lets it settle.
+        anneal = self.annealed(t, t_next)
         if self._use_rust(mu):
             return self._rust_loop(mu, step, iters, anneal)
         x = mu
@@ -233,12 +254,14 @@ class MotionOptimization:
 
     def smoothed(self, update: torch.Tensor) -> torch.Tensor:
         """The update spread over neighbouring frames (the torch twin of the Rust kernel's
-        ``TemporalSmoothing``): ``Σ_s w(t−s) u(s) / max(1, Σ_s w(t−s) m(s))`` with a peak-1
-        Gaussian ``w`` of width ``smooth_frames`` cut at 3σ and ``m`` the frames whose
-        controls move those dims (any control for the root height, keyframes for the joint
-        positions). A lone keyframe keeps its full update and its neighbours follow, so the
-        motion bends toward it instead of popping at one frame. The root velocities are left
-        as they are: their gradient already sums the errors of every later frame."""
+        ``TemporalSmoothing``). The frames ``m`` whose controls move those dims (any control
+        for the root height, keyframes for the joint positions) keep their own update; every
+        other frame takes ``Σ_s w(t−s) u(s) / max(1, Σ_s w(t−s) m(s))``, with a peak-1
+        Gaussian ``w`` of width ``smooth_frames`` cut at 3σ. A lone keyframe keeps its full
+        update and its neighbours follow, so the motion bends toward it instead of popping at
+        one frame; dense controls are not averaged with each other, which low-passed them.
+        The root velocities are left as they are: their gradient already sums the errors of
+        every later frame."""
         sigma = self.cfg.smooth_frames
         if sigma <= 0:
             return update
@@ -255,14 +278,16 @@ class MotionOptimization:
                 count = torch.nn.functional.conv1d(marked.float().to(update.device)[:, None], w, padding=radius)
                 return 1.0 / count.clamp(min=1.0).transpose(1, 2)
 
-            self._smooth = (w, radius, norm(controlled), norm(keyframes))
-        w, radius, height_norm, local_norm = self._smooth
+            own = (controlled[..., None].to(update.device), keyframes[..., None].to(update.device))  # [B, T, 1]
+            self._smooth = (w, radius, norm(controlled), norm(keyframes), own)
+        w, radius, height_norm, local_norm, (own_height, own_local) = self._smooth
         vel, rest = update[..., :ROOT_VELOCITY_DIMS], update[..., ROOT_VELOCITY_DIMS:]
         b, t, d = rest.shape
         flat = rest.permute(0, 2, 1).reshape(b * d, 1, t).float()
         out = torch.nn.functional.conv1d(flat, w, padding=radius).reshape(b, d, t).permute(0, 2, 1)
-        out = torch.cat([out[..., :1] * height_norm, out[..., 1:] * local_norm], dim=-1)
-        return torch.cat([vel, out.to(update.dtype)], dim=-1)
+        height = torch.where(own_height, rest[..., :1].float(), out[..., :1] * height_norm)
+        local = torch.where(own_local, rest[..., 1:].float(), out[..., 1:] * local_norm)
+        return torch.cat([vel, height.to(update.dtype), local.to(update.dtype)], dim=-1)
 
 
 def joint_targets(controls: Controls) -> tuple[torch.Tensor, torch.Tensor]:

@@ -80,6 +80,20 @@ class DiffusionScheduler:
         mean = ab_prev**0.5 * pred_x0 + max(1 - ab_prev - var, 0.0) ** 0.5 * eps
         return mean, torch.full((x_t.shape[0],), var, dtype=x_t.dtype, device=x_t.device)
 
+    def guidance_variance(self, t: int, t_next: int, min_stride: int) -> float:
+        """The posterior variance (times eta²) that scales Motion Optimization's step at ``t``:
+        that of a reverse step from ``t`` spanning at least ``min_stride`` original steps
+        (to ``min(t_next, t - min_stride)``, ``-1`` meaning past t = 0). A respaced step's
+        variance grows with its stride, so without the floor the full chain's high-noise steps
+        guide ~10x more weakly than 100 respaced steps', and more trajectories were missed."""
+        ab = self.schedule.alphas_cumprod
+        prev = min(t_next, t - max(min_stride, 1))
+        ab_t = float(ab[t])
+        ab_prev = float(ab[prev]) if prev >= 0 else 1.0
+        if ab_prev >= 1.0:
+            return 0.0
+        return self.eta**2 * (1 - ab_prev) / (1 - ab_t) * (1 - ab_t / ab_prev)
+
     def step(
         self,
         pred_x0: torch.Tensor,
