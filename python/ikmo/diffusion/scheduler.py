@@ -73,9 +73,7 @@ class DiffusionScheduler:
         i = self.index_of(t)
         ab_t = float(ab[i])
         ab_prev = float(ab[i + 1]) if i + 1 < len(ab) else 1.0
-        # Variance of the DDPM posterior of this (respaced) step, scaled by eta² (DDIM's σ²).
-        beta = 1 - ab_t / ab_prev
-        var = self.eta**2 * beta * (1 - ab_prev) / (1 - ab_t) if ab_prev < 1.0 else 0.0
+        var = self._posterior_variance(ab_t, ab_prev)
         eps = (x_t - ab_t**0.5 * pred_x0) / (1 - ab_t) ** 0.5
         mean = ab_prev**0.5 * pred_x0 + max(1 - ab_prev - var, 0.0) ** 0.5 * eps
         return mean, torch.full((x_t.shape[0],), var, dtype=x_t.dtype, device=x_t.device)
@@ -88,11 +86,14 @@ class DiffusionScheduler:
         guide ~10x more weakly than 100 respaced steps', and more trajectories were missed."""
         ab = self.schedule.alphas_cumprod
         prev = min(t_next, t - max(min_stride, 1))
-        ab_t = float(ab[t])
-        ab_prev = float(ab[prev]) if prev >= 0 else 1.0
+        return self._posterior_variance(float(ab[t]), float(ab[prev]) if prev >= 0 else 1.0)
+
+    def _posterior_variance(self, ab_t: float, ab_prev: float) -> float:
+        """Variance of the DDPM posterior of a step from ᾱ_t to ᾱ_prev, scaled by eta² (DDIM's
+        σ²); 0 for the step onto the data (ᾱ_prev = 1)."""
         if ab_prev >= 1.0:
             return 0.0
-        return self.eta**2 * (1 - ab_prev) / (1 - ab_t) * (1 - ab_t / ab_prev)
+        return self.eta**2 * (1 - ab_t / ab_prev) * (1 - ab_prev) / (1 - ab_t)
 
     def step(
         self,
