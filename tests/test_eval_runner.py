@@ -99,8 +99,8 @@ def test_cli_eval_writes_every_file_and_the_paper_tables(data, model, evaluator_
     res = json.loads((out / "results.json").read_text())
     assert res["data"]["evaluated_items"] == 3 and res["protocol"]["first"] and res["protocol"]["replications"] == 2
     methods = {r["method"] for r in res["rows"]}
-    assert methods == {"real", "ours", "no-optimization", "no-controlnet", "single-mechanism", "ours+rot", "no-rotation",
-                       "no-rotation+rot"}
+    assert methods == {"real", "ours", "no-optimization", "no-controlnet", "no-foot-plant", "single-mechanism", "ours+rot",
+                       "no-rotation", "no-rotation+rot"}
     levels = {r["level"] for r in res["rows"]}
     assert levels == {"1", "2", "5", "25%", "100%", "mean"}
     ours = next(r for r in res["rows"] if r["method"] == "ours" and r["level"] == "mean")["metrics"]
@@ -114,7 +114,7 @@ def test_cli_eval_writes_every_file_and_the_paper_tables(data, model, evaluator_
         assert title in md, title
     assert " ± " in md
     csv_lines = (out / "results.csv").read_text().splitlines()
-    assert len(csv_lines) == 1 + 8 * 6 and csv_lines[0].startswith("method,label,condition")
+    assert len(csv_lines) == 1 + 9 * 6 and csv_lines[0].startswith("method,label,condition")
     tables = CliRunner().invoke(app, ["eval", "--table", "paper", "--results", str(out), "--results", str(out / "results.json")])
     assert tables.exit_code == 0, tables.output
     text = (out / "paper_tables.md").read_text()

@@ -47,6 +47,27 @@ def test_generate_obeys_trajectory_and_keyframe(tiny_model, tmp_path) -> None:
     assert (tmp_path / "walk.bvh").read_text().startswith("HIERARCHY")
     assert json.loads(json.dumps(m.meta))["steps"] == 20
     assert m.meta["foot_cleanup"] is True
+    assert m.meta["foot_plant"]["iters"] > 0
+
+
+def test_foot_planting_moves_only_the_legs(tiny_model, tmp_path) -> None:
+    from dataclasses import replace
+
+    from ikmo.diffusion.foot_plant import leg_chains
+    from ikmo.generate import load_pipeline
+    from ikmo.pipeline import GenerationOptions
+
+    pipe = load_pipeline(tiny_model, None)
+    opts = GenerationOptions(steps=5, seed=3, progress=False)
+    planted = pipe.generate(["a person walks"], [40], options=opts)
+    plain = pipe.generate(["a person walks"], [40], options=replace(opts, foot_plant=None))
+    legs = {j for c in leg_chains(pipe.skeleton) for j in c[1:]}
+    others = [j for j in range(pipe.skeleton.n_joints) if j not in legs]
+    np.testing.assert_allclose(planted.joints[:, :, others], plain.joints[:, :, others], atol=1e-5)
+    res = _run("--text", "a person waves", "--length", "30", "--model", str(tiny_model), "--steps", "3", "--no-foot-plant",
+               "-o", str(tmp_path / "noplant.npz"))
+    assert res.exit_code == 0, res.output
+    assert MotionFile.load(tmp_path / "noplant.npz").meta["foot_plant"] is None
 
 
 def test_generate_writes_numbered_samples(tiny_model, tmp_path) -> None:

@@ -19,7 +19,7 @@ import torch
 from ikmo import kin
 from ikmo.agents.spec import MotionSpec
 from ikmo.control import Controls
-from ikmo.diffusion import GuidanceConfig
+from ikmo.diffusion import FootPlantConfig, GuidanceConfig
 from ikmo.model.checkpoint import Checkpoint
 from ikmo.motion_file import MotionFile
 from ikmo.pipeline import GenerationOptions, IKMoPipeline, default_checkpoint_path
@@ -102,6 +102,7 @@ def generate_motions(
             "guidance_scale": opts.guidance_scale,
             "controlnet": opts.use_controlnet,
             "optimization": opts.optimization.to_dict() if opts.optimization is not None else None,
+            "foot_plant": opts.foot_plant.to_dict() if opts.foot_plant is not None else None,
             "foot_cleanup": cleaned,
             "seconds_per_motion": seconds / samples,
             "spec": spec.model_dump(mode="json"),
@@ -193,12 +194,14 @@ def options_from_flags(
     tau: float | None,
     objective: str = "ikmo",
     progress: bool = True,
+    foot_plant: bool = True,
 ) -> GenerationOptions:
     guide = None
     if optimization:
         guide = GuidanceConfig(objective=objective) if tau is None else GuidanceConfig(tau=tau, objective=objective)
     return GenerationOptions(
-        steps=steps, guidance_scale=guidance_scale, seed=seed, use_controlnet=controlnet, optimization=guide, progress=progress
+        steps=steps, guidance_scale=guidance_scale, seed=seed, use_controlnet=controlnet, optimization=guide,
+        foot_plant=FootPlantConfig() if foot_plant else None, progress=progress,
     )
 
 

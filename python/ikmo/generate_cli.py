@@ -26,6 +26,7 @@ def generate(
     tau: float = typer.Option(None, "--tau", help="Motion Optimization strength (default 20)."),
     controlnet: bool = typer.Option(True, "--controlnet/--no-controlnet", help="Use the Motion ControlNet."),
     optimization: bool = typer.Option(True, "--optimization/--no-optimization", help="Use Motion Optimization."),
+    foot_plant: bool = typer.Option(True, "--foot-plant/--no-foot-plant", help="Sampler's last stage: hold grounded feet still in the features; pelvis and keyframes untouched."),
     foot_cleanup: bool = typer.Option(True, "--foot-cleanup/--no-foot-cleanup", help="Pin planted feet (two-bone IK); the pelvis path is untouched."),
     threads: int = typer.Option(0, "--threads", help="CPU threads (0: default)."),
     quiet: bool = typer.Option(False, "--quiet", "-q"),
@@ -54,7 +55,7 @@ def generate(
         objective = "joints" if pipeline.ckpt.control_cfg is not None and pipeline.ckpt.control_cfg.mode == "single" else "ikmo"
         options = options_from_flags(
             steps=steps, guidance_scale=guidance_scale, seed=seed, controlnet=controlnet, optimization=optimization,
-            tau=tau, objective=objective, progress=not quiet,
+            tau=tau, objective=objective, progress=not quiet, foot_plant=foot_plant,
         )
         motions = generate_motions(motion_spec, pipeline, samples=samples, options=options, foot_cleanup=foot_cleanup)
         written = write_outputs(motions, out, bvh=bvh, glb=glb, png=png)

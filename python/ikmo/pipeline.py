@@ -1,6 +1,6 @@
 """Generation: text + controls → motion, composing the denoiser, the Motion ControlNet, the
-reverse-process scheduler and Motion Optimization (diffusers-style: the pipeline only
-composes; the scheduler never calls the model, the guidance never reads files)."""
+reverse-process scheduler, Motion Optimization and foot planting (diffusers-style: the pipeline
+only composes; the scheduler never calls the model, the guidance never reads files)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,14 @@ from tqdm.auto import tqdm
 
 from ikmo import kin
 from ikmo.control import Controls, encoder_inputs
-from ikmo.diffusion import DiffusionScheduler, GuidanceConfig, MotionOptimization, NoiseSchedule
+from ikmo.diffusion import (
+    DiffusionScheduler,
+    FootPlantConfig,
+    GuidanceConfig,
+    MotionOptimization,
+    NoiseSchedule,
+    plant_feet,
+)
 from ikmo.errors import CheckpointError, ShapeError
 from ikmo.model.checkpoint import Checkpoint
 from ikmo.paths import assets_dir
@@ -36,6 +43,7 @@ class GenerationOptions:
     eta: float = 1.0  # 1: DDPM posteriors on the respaced chain; 0: deterministic DDIM
     use_controlnet: bool = True
     optimization: GuidanceConfig | None = field(default_factory=GuidanceConfig)  # None: off
+    foot_plant: FootPlantConfig | None = field(default_factory=FootPlantConfig)  # the last stage; None: off
     seed: int = 0
     progress: bool = True
 
@@ -158,6 +166,9 @@ class IKMoPipeline:
             out = scheduler.step(x0, t, x, generator=generator, mean_hook=hook)
             x = out.prev_sample
         x = x * frame_mask[..., None]
+        if opts.foot_plant is not None:
+            planted = plant_feet(x * self.std + self.mean, self.skeleton, opts.foot_plant, frame_mask, fixed=controls.pose_mask)
+            x = (planted - self.mean) / self.std * frame_mask[..., None]
         features = (x * self.std + self.mean).cpu().numpy().astype(np.float32)
         joints = kin.recover_joints(features, n_joints=self.skeleton.n_joints)
         return Generation(features=features, joints=joints, lengths=list(lengths), normalized=x.cpu())

@@ -21,7 +21,7 @@ def eval_cmd(
     data: Path | None = typer.Option(None, "--data", help="HumanML3D-style folder (default: the data the model was trained on)."),
     model: Path | None = typer.Option(None, "--model", help="Checkpoint folder (default: the shipped default model)."),
     ablation: list[str] = typer.Option(
-        [], "--ablation", help="none, no-optimization, no-controlnet or single-mechanism; repeat for several (default: all)."
+        [], "--ablation", help="none, no-optimization, no-controlnet, no-foot-plant or single-mechanism; repeat for several (default: all)."
     ),
     rotations: bool = typer.Option(False, "--rotations/--no-rotations", help="Add the rotation study (rotated eval poses; the no-rotation variant)."),
     replications: int | None = typer.Option(None, "--replications", help="Repeat with new seeds; tables show mean ± 95 % interval."),

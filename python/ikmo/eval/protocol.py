@@ -106,6 +106,7 @@ class Method:
     eval_rotations: bool = False
     condition: str = "Pelvis+Keyframes"
     guidance: dict[str, Any] = field(default_factory=dict)  # GuidanceConfig overrides of this method
+    foot_plant: bool = True  # the sampler's foot-planting stage (ikmo.diffusion.foot_plant)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -116,6 +117,7 @@ ABLATIONS: dict[str, Method] = {
     "none": OURS,
     "no-optimization": Method("no-optimization", "w/o Motion Optimization", optimization=None),
     "no-controlnet": Method("no-controlnet", "w/o Motion ControlNet", use_controlnet=False),
+    "no-foot-plant": Method("no-foot-plant", "w/o foot planting", foot_plant=False),
     # OmniControl's own guidance: its variance floor, its schedule (the last step is one more of
     # its late steps, no separate refinement), no temporal smoothing of the updates.
     "single-mechanism": Method("single-mechanism", "Single mechanism (OmniControl-style)", variant="single", optimization="joints",

@@ -45,7 +45,7 @@ def markdown(results: dict[str, Any]) -> str:
     return "\n\n".join(parts) + "\n"
 
 
-_STYLE = {"ours": ("#5b3fa0", "-"), "no-optimization": ("#d1495b", "--"), "no-controlnet": ("#edae49", "--"),
+_STYLE = {"ours": ("#5b3fa0", "-"), "no-optimization": ("#d1495b", "--"), "no-controlnet": ("#edae49", "--"), "no-foot-plant": ("#8d6a9f", "--"),
           "single-mechanism": ("#00798c", "-."), "ours+rot": ("#5b3fa0", ":"), "no-rotation": ("#66a182", "-"),
           "no-rotation+rot": ("#66a182", ":"), "real": ("#444444", "-")}
 

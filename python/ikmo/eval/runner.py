@@ -204,14 +204,15 @@ def _stack(parts: list[tuple[EvalControls, int]], frames: int, given: bool) -> C
 
 
 def generation_options(method: Method, protocol: EvalProtocol, seed: int):
-    from ikmo.diffusion import GuidanceConfig
+    from ikmo.diffusion import FootPlantConfig, GuidanceConfig
     from ikmo.pipeline import GenerationOptions
 
     optimization = None
     if method.optimization is not None:
         optimization = GuidanceConfig(**{**protocol.guidance, **method.guidance, "objective": method.optimization})
     return GenerationOptions(steps=protocol.steps, guidance_scale=protocol.guidance_scale, eta=protocol.eta,
-                             use_controlnet=method.use_controlnet, optimization=optimization, seed=seed, progress=False)
+                             use_controlnet=method.use_controlnet, optimization=optimization,
+                             foot_plant=FootPlantConfig() if method.foot_plant else None, seed=seed, progress=False)
 
 
 @dataclass

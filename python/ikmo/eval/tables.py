@@ -149,7 +149,7 @@ def _rows(results: list[dict[str, Any]], spec: list[tuple[str, str, tuple[str, .
 
 TABLE1_KEYS = ["fid", "r_precision_top3", "diversity", "skating_ratio", "traj_err_50", "loc_err_50", "avg_err"]
 TABLE3_KEYS = ["pose_dist"]
-TABLE4_KEYS = ["traj_err_50", "loc_err_50", "avg_err", "pose_dist"]
+TABLE4_KEYS = ["traj_err_50", "loc_err_50", "avg_err", "pose_dist", "skating_ratio"]
 TABLE5_KEYS = ["fid", "r_precision_top3", "diversity"]
 FULL_KEYS = ["fid", "r_precision_top1", "r_precision_top2", "r_precision_top3", "matching_score", "diversity",
              "multimodality", "skating_ratio", "skating_ratio_cleaned", "traj_err_20", "traj_err_50", "loc_err_20", "loc_err_50", "avg_err",
@@ -172,7 +172,7 @@ def table3(results: list[dict[str, Any]]) -> str:
 
 def table4(results: list[dict[str, Any]]) -> str:
     spec = [("no-optimization", "w/o Motion Optimization", ()), ("no-controlnet", "w/o Motion ControlNet", ()),
-            ("ours", "**Ours**", ())]
+            ("no-foot-plant", "w/o foot planting", ()), ("ours", "**Ours**", ())]
     return markdown_table(["Method"], TABLE4_KEYS, _rows(results, spec, TABLE4_KEYS, False))
 
 
