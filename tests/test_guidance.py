@@ -177,3 +177,25 @@ def test_smoothing_keeps_each_controlled_frame_s_own_update(setup) -> None:
     torch.testing.assert_close(out[0, 20], lone[0, 20])
     torch.testing.assert_close(out[0, 22, 3:], np.exp(-4 / 18) * lone[0, 20, 3:])
     assert torch.all(out[0, 22, :3] == 0)  # root velocities are not spread
+
+
+def test_a_sequence_still_missing_a_target_is_refined_again_and_the_others_are_not(setup) -> None:
+    mean, std, target, start = setup
+    own = torch.from_numpy(kin.recover_joints((start * std + mean).numpy()))  # the start's own joints: met already
+    far, met = _controls(target, [10, 20], [30]), _controls(own, [10, 20], [30])
+    controls = Controls(*(torch.cat([getattr(far, k), getattr(met, k)]) for k in ("traj", "traj_mask", "poses", "pose_mask")))
+    x = torch.cat([start, start])
+    once = GuidanceConfig(final_iters=3, retry_rounds=0)
+    again = GuidanceConfig(final_iters=3, retry_rounds=4, retry_distance=0.05)
+    a = MotionOptimization(once, controls, mean, std, HUMANML3D)(x, torch.zeros(2), 0)
+    b_mo = MotionOptimization(again, controls, mean, std, HUMANML3D)
+    b = b_mo(x, torch.zeros(2), 0)
+    miss_a, miss_b = b_mo.worst_miss(a), b_mo.worst_miss(b)
+    assert miss_a[0] > 0.05 and miss_b[0] < 0.8 * miss_a[0], (miss_a, miss_b)
+    assert miss_a[1] < 0.05 and torch.equal(a[1], b[1])
+
+
+def test_a_bad_retry_distance_is_refused_by_name() -> None:
+    for value in (0.0, float("nan")):
+        with pytest.raises(ValueError, match="retry_distance"):
+            GuidanceConfig(retry_distance=value)

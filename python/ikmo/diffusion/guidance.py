@@ -22,6 +22,8 @@ breaking the motion:
   them pull the motion back, and left 1000 steps 21–24 % less accurate than 100. σ² is the
   posterior variance of a reverse step of at least ``variance_stride`` original steps, so the
   full chain's noisy start is guided as hard as a respaced chain's.
+* Retries: a sequence that still misses a target by more than ``retry_distance`` after the
+  refinement runs it again (``retry_rounds``); the others are left as they are.
 
 The single-mechanism baseline (``objective="joints"``) uses OmniControl's loss instead: the
 summed distance of the controlled joints to global targets (pelvis on trajectory frames,
@@ -51,6 +53,13 @@ class GuidanceConfig:
     late_iters: int = 500
     late_t: int = 10
     final_iters: int = 5000  # the last step (t = 0): a refinement after the last denoiser call
+    # Sequences that still miss a target by more than ``retry_distance`` metres after the
+    # refinement (a pelvis off its trajectory point, or a keyframe's mean joint error) run it
+    # again, up to ``retry_rounds`` times. The descent is slow, not stuck, where early frames
+    # are far off: one held-out motion of the 1000-step chain kept a 2.1 m miss after 5 000
+    # iterations and met it after 20 000.
+    retry_rounds: int = 3
+    retry_distance: float = 0.2
     scale_with_stride: bool = True
     # The step's σ² is the posterior variance of a reverse step spanning at least this many
     # original steps (DiffusionScheduler.guidance_variance): the same strength for 100 and 1000
@@ -75,8 +84,10 @@ class GuidanceConfig:
             raise ValueError(f"guidance smooth_frames: expected a finite width >= 0 (frames), got {self.smooth_frames}")
         if self.variance_stride < 1:
             raise ValueError(f"guidance variance_stride: expected at least 1 original step, got {self.variance_stride}")
-        if self.tau < 0 or self.early_iters < 0 or self.late_iters < 0 or self.final_iters < 0:
+        if self.tau < 0 or self.early_iters < 0 or self.late_iters < 0 or self.final_iters < 0 or self.retry_rounds < 0:
             raise ValueError("guidance: tau and iteration counts must be non-negative")
+        if not (math.isfinite(self.retry_distance) and self.retry_distance > 0):
+            raise ValueError(f"guidance retry_distance: expected a distance > 0 (m), got {self.retry_distance}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -244,12 +255,47 @@ class MotionOptimization:
         # The norm losses have unit-length gradients that never shrink near the target, so a
         # fixed step keeps circling it; annealing the late block's step size lets it settle.
         anneal = self.annealed(t, t_next)
+        x = self._descend(mu, step, iters, anneal)
+        if t == 0 and self.cfg.objective == "ikmo":
+            x = self._retry_misses(x, step, iters, anneal)
+        return x
+
+    def _descend(self, mu: torch.Tensor, step: torch.Tensor, iters: int, anneal: bool) -> torch.Tensor:
         if self._use_rust(mu):
             return self._rust_loop(mu, step, iters, anneal)
         x = mu
         for i in range(iters):
             factor = 1.0 - i / iters if anneal else 1.0
             x = x - factor * step * self.smoothed(self.gradient(x).to(mu.dtype))
+        return x
+
+    def worst_miss(self, x: torch.Tensor) -> torch.Tensor:
+        """``[B]`` metres: the largest distance of a controlled pelvis from its trajectory point
+        or of a keyframe's joints (mean, after Align) from the pose; 0 without controls."""
+        c = self.controls
+        unit = self.skeleton.units_per_metre
+        joints = kinematics.recover_from_ric(x.float() * self.std.to(x.device) + self.mean.to(x.device), self.skeleton)
+        traj = torch.where(c.traj_mask[..., None], c.traj, torch.zeros_like(c.traj))
+        traj_err = ((joints[..., 0, :] - traj).norm(dim=-1) / unit) * c.traj_mask
+        target = kinematics.align(joints, c.poses, traj, c.traj_mask)
+        pose_err = ((target - joints).norm(dim=-1).mean(-1) / unit) * c.pose_mask
+        return torch.maximum(traj_err.amax(dim=-1), pose_err.amax(dim=-1))
+
+    def _retry_misses(self, x: torch.Tensor, step: torch.Tensor, iters: int, anneal: bool) -> torch.Tensor:
+        """Re-runs the refinement on the sequences whose :meth:`worst_miss` is still above
+        ``retry_distance``, up to ``retry_rounds`` times; the others are left as they are."""
+        step = step.expand(x.shape[0], 1, 1)
+        for _ in range(self.cfg.retry_rounds):
+            missing = torch.nonzero(self.worst_miss(x) > self.cfg.retry_distance).flatten()
+            if missing.numel() == 0:
+                break
+            rows = missing.tolist()
+            c = self.controls
+            sub = MotionOptimization(
+                self.cfg, Controls(c.traj[rows], c.traj_mask[rows], c.poses[rows], c.pose_mask[rows]), self.mean, self.std, self.skeleton
+            )
+            x = x.clone()
+            x[missing] = sub._descend(x[missing], step[missing], iters, anneal)
         return x
 
     def smoothed(self, update: torch.Tensor) -> torch.Tensor:
