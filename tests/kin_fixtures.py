@@ -6,13 +6,17 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ikmo.skeleton import HUMANML3D
+from ikmo.skeleton import HUMANML3D, Skeleton, get_skeleton
 
 
-def random_motion(rng: np.random.Generator, frames: int = 40, walk: float = 1.0) -> np.ndarray:
-    """A plausible-ish motion ``[T, 22, 3]`` (metres): smooth joint rotations, a wandering root."""
-    skel = HUMANML3D
-    offsets = skel.target_offsets.astype(np.float64)
+def random_motion(
+    rng: np.random.Generator, frames: int = 40, walk: float = 1.0, skeleton: Skeleton = HUMANML3D, offsets: np.ndarray | None = None
+) -> np.ndarray:
+    """A plausible-ish motion ``[T, J, 3]`` (the skeleton's units): smooth joint rotations, a
+    wandering root. ``offsets`` (``[J, 3]``, default the skeleton's target offsets) are the bones."""
+    skel = skeleton
+    unit = float(skel.units_per_metre)
+    offsets = (skel.target_offsets if offsets is None else offsets).astype(np.float64)
     t = np.linspace(0, 1, frames)
     # Smooth per-joint rotation vectors: a few random sinusoids.
     freqs = rng.uniform(0.5, 2.0, size=(skel.n_joints, 3))
@@ -29,10 +33,23 @@ def random_motion(rng: np.random.Generator, frames: int = 40, walk: float = 1.0)
     root_path = np.cumsum(rng.normal(0, 0.02 * walk, size=(frames, 3)), axis=0)
     root_path[:, 1] = 0.95 + 0.03 * np.sin(4 * np.pi * t)
     root_path[:, [0, 2]] += rng.uniform(-2, 2, size=2)
-    joints[:, 0] = root_path
+    joints[:, 0] = root_path * unit
     for child, parent in enumerate(skel.parents):
         if parent < 0:
             continue
         world[child] = world[parent] * local[child]
         joints[:, child] = joints[:, parent] + world[child].apply(offsets[child])
     return joints.astype(np.float32)
+
+
+def kit_offsets() -> np.ndarray:
+    """Bone offsets ``[21, 3]`` (mm) for the KIT-ML skeleton: its unit directions times rough
+    adult bone lengths (KIT ships no target skeleton)."""
+    kit = get_skeleton("kit")
+    lengths = np.full(kit.n_joints, 250.0)
+    for name, mm in (("pelvis", 100.0), ("head", 150.0), ("right_metatarsal", 80.0), ("left_metatarsal", 80.0),
+                     ("right_toe", 60.0), ("left_toe", 60.0), ("right_knee", 420.0), ("left_knee", 420.0),
+                     ("right_ankle", 400.0), ("left_ankle", 400.0)):
+        lengths[kit.joint_names.index(name)] = mm
+    directions = kit.raw_offsets / np.maximum(np.linalg.norm(kit.raw_offsets, axis=-1, keepdims=True), 1e-9)
+    return directions * lengths[:, None]

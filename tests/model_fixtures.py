@@ -1,4 +1,4 @@
-"""A small synthetic HumanML3D-layout dataset (no reference folder needed)."""
+"""A small synthetic HumanML3D- or KIT-layout dataset (no reference folder needed)."""
 
 from __future__ import annotations
 
@@ -7,19 +7,24 @@ from pathlib import Path
 import numpy as np
 
 from ikmo import kin
-from tests.kin_fixtures import random_motion
+from ikmo.skeleton import get_skeleton
+from tests.kin_fixtures import kit_offsets, random_motion
 
 CAPTIONS = ["a person walks forward", "a person waves both hands", "someone runs in a circle", "a person turns left"]
 
 
-def make_dataset(root: Path, n: int = 16, frames: int = 64, seed: int = 0) -> Path:
-    """Write ``n`` motions with captions, Mean/Std and train/val/test splits under ``root``."""
+def make_dataset(root: Path, n: int = 16, frames: int = 64, seed: int = 0, skeleton: str = "humanml3d") -> Path:
+    """Write ``n`` motions with captions, Mean/Std and train/val/test splits under ``root``
+    (``skeleton`` ``"kit"``: the KIT-ML layout, 251 dims in millimetres)."""
     rng = np.random.default_rng(seed)
+    skel = get_skeleton(skeleton)
+    offsets = kit_offsets() if skel.name == "kit" else None
     (root / "new_joint_vecs").mkdir(parents=True, exist_ok=True)
     (root / "texts").mkdir(parents=True, exist_ok=True)
     feats = []
     for i in range(n):
-        f = kin.features_from_joints(random_motion(rng, frames + 1, walk=2.0))
+        joints = random_motion(rng, frames + 1, walk=2.0, skeleton=skel, offsets=offsets)
+        f = kin.features_from_joints(joints, skeleton=skel, target_offsets=offsets)
         feats.append(f)
         np.save(root / "new_joint_vecs" / f"{i:06d}.npy", f)
         cap = CAPTIONS[i % len(CAPTIONS)]
