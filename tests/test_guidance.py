@@ -164,7 +164,8 @@ def test_every_sampler_runs_the_same_iterations_in_the_same_places(setup, steps)
 
 def test_smoothing_keeps_each_controlled_frame_s_own_update(setup) -> None:
     """Dense controls pass through unmixed (averaging them low-passed their detail away); a
-    lone keyframe keeps its update and its uncontrolled neighbours follow it."""
+    lone keyframe keeps its update and its uncontrolled neighbours follow it; between
+    keyframes the update is interpolated."""
     mean, std, target, _ = setup
     update = torch.randn(1, FRAMES, 263, generator=torch.Generator().manual_seed(1))
     dense = list(range(FRAMES))
@@ -177,6 +178,13 @@ def test_smoothing_keeps_each_controlled_frame_s_own_update(setup) -> None:
     torch.testing.assert_close(out[0, 20], lone[0, 20])
     torch.testing.assert_close(out[0, 22, 3:], np.exp(-4 / 18) * lone[0, 20, 3:])
     assert torch.all(out[0, 22, :3] == 0)  # root velocities are not spread
+    # Between two keyframes a frame interpolates their updates, each damped by its Gaussian
+    # weight; frames out of reach of every control stay still.
+    mo = MotionOptimization(GuidanceConfig(smooth_frames=3.0), _controls(target, [20, 24], [20, 24]), mean, std, HUMANML3D)
+    out = mo.smoothed(update)
+    g = np.exp(-np.array([1.0, 3.0]) ** 2 / 18)
+    torch.testing.assert_close(out[0, 21, 3:], g[0] * 0.75 * update[0, 20, 3:] + g[1] * 0.25 * update[0, 24, 3:])
+    assert torch.all(out[0, :10, 3:] == 0) and torch.equal(out[0, 24], update[0, 24])
 
 
 def test_a_sequence_still_missing_a_target_is_refined_again_and_the_others_are_not(setup) -> None:

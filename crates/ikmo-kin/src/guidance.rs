@@ -727,21 +727,22 @@ const ROOT_HEIGHT_DIM: usize = 3;
 
 /// Temporal smoothing of a `[T, D]` update: a frame `t` whose controls move those dims
 /// (`m(t)`: any control for the root height, a keyframe for the joint positions) keeps its
-/// own update, and every other frame takes `u'(t) = Σ_s w(t−s) u(s) / max(1, Σ_s w(t−s) m(s))`
-/// with `w(d) = exp(−d²/2σ²)` (peak 1, cut at 3σ). A lone keyframe moves by its full update
-/// and its neighbours follow with decaying weight, so the motion bends toward the target
-/// instead of popping at that one frame; dividing by the smoothed count of controls keeps
-/// the frames between dense controls from summing their updates into a larger step.
-/// Controlled frames are not averaged with each other: that low-passed dense controls, whose
-/// frame-to-frame detail then never converged. The root velocities are not smoothed: their
-/// gradient already sums the errors of every later frame (a ramp, not a pop).
+/// own update, and every other frame follows the nearest marked frame on each side within
+/// 3σ, `a < t < b`: `u'(t) = w(t−a)·(b−t)/(b−a)·u(a) + w(b−t)·(t−a)/(b−a)·u(b)`, with
+/// `w(d) = exp(−d²/2σ²)`; with one side only, `w(d)·u` of that side. A lone keyframe moves by
+/// its full update and its neighbours follow with decaying weight, so the motion bends toward
+/// the target instead of popping at that one frame. Between close controls the update is
+/// interpolated linearly, so a frame next to a keyframe moves almost as that keyframe does;
+/// a Gaussian average over every control in reach (the previous scheme) gave it the mean of
+/// several keyframes' updates and left a kink at each keyframe. Controlled frames are never
+/// averaged with each other: that low-passed dense controls. The root velocities are not
+/// smoothed: their gradient already sums the errors of every later frame (a ramp, not a pop).
 #[derive(Debug, Clone)]
 pub struct TemporalSmoothing {
-    weights: Vec<f32>,
-    height_norm: Vec<f32>,
-    local_norm: Vec<f32>,
-    controlled: Vec<bool>,
-    keyframes: Vec<bool>,
+    /// Per frame, the root height's sources `[(frame, weight); 2]` (weight 0: none).
+    height: Vec<[(usize, f32); 2]>,
+    /// Per frame, the joint positions' sources.
+    local: Vec<[(usize, f32); 2]>,
 }
 
 impl TemporalSmoothing {
@@ -750,72 +751,56 @@ impl TemporalSmoothing {
     #[must_use]
     pub fn new(sigma: f32, controlled: &[bool], keyframes: &[bool]) -> Self {
         let radius = (3.0 * sigma).ceil() as usize;
-        let weights: Vec<f32> = (0..=radius)
-            .map(|d| (-(d as f32).powi(2) / (2.0 * sigma * sigma)).exp())
-            .collect();
-        let norm = |marked: &[bool]| -> Vec<f32> {
+        let weight = |d: usize| (-(d as f32).powi(2) / (2.0 * sigma * sigma)).exp();
+        let sources = |marked: &[bool]| -> Vec<[(usize, f32); 2]> {
             let frames = marked.len();
             (0..frames)
                 .map(|t| {
-                    let lo = t.saturating_sub(radius);
-                    let hi = (t + radius).min(frames - 1);
-                    let count: f32 = (lo..=hi)
-                        .filter(|&s| marked[s])
-                        .map(|s| weights[t.abs_diff(s)])
-                        .sum();
-                    1.0 / count.max(1.0)
+                    if marked[t] {
+                        return [(t, 1.0), (t, 0.0)];
+                    }
+                    let before = (t.saturating_sub(radius)..t).rev().find(|&s| marked[s]);
+                    let after = (t + 1..=(t + radius).min(frames - 1)).find(|&s| marked[s]);
+                    match (before, after) {
+                        (Some(a), Some(b)) => {
+                            let (da, db) = (t - a, b - t);
+                            let span = (da + db) as f32;
+                            [
+                                (a, weight(da) * db as f32 / span),
+                                (b, weight(db) * da as f32 / span),
+                            ]
+                        }
+                        (Some(a), None) => [(a, weight(t - a)), (t, 0.0)],
+                        (None, Some(b)) => [(b, weight(b - t)), (t, 0.0)],
+                        (None, None) => [(t, 0.0), (t, 0.0)],
+                    }
                 })
                 .collect()
         };
         Self {
-            height_norm: norm(controlled),
-            local_norm: norm(keyframes),
-            weights,
-            controlled: controlled.to_vec(),
-            keyframes: keyframes.to_vec(),
+            height: sources(controlled),
+            local: sources(keyframes),
         }
     }
 
     /// Smooths `u` (`[T, width]` row-major) along time into `out`.
     pub fn apply(&self, u: &[f32], width: usize, out: &mut [f32]) {
-        let frames = self.local_norm.len();
-        let radius = self.weights.len() - 1;
-        out.fill(0.0);
-        for (dst, src) in out.chunks_exact_mut(width).zip(u.chunks_exact(width)) {
-            dst[..ROOT_VELOCITY_DIMS].copy_from_slice(&src[..ROOT_VELOCITY_DIMS]);
-        }
-        for s in 0..frames {
-            let src = &u[s * width + ROOT_HEIGHT_DIM..(s + 1) * width];
-            if src.iter().all(|&v| v == 0.0) {
-                continue; // most frames of sparse controls carry no update
-            }
-            let lo = s.saturating_sub(radius);
-            let hi = (s + radius).min(frames - 1);
-            for t in lo..=hi {
-                let w = self.weights[t.abs_diff(s)];
-                let dst = &mut out[t * width + ROOT_HEIGHT_DIM..(t + 1) * width];
-                if !self.controlled[t] {
-                    dst[0] += w * self.height_norm[t] * src[0];
-                }
-                if !self.keyframes[t] {
-                    let wl = w * self.local_norm[t];
-                    for (o, &v) in dst[1..].iter_mut().zip(&src[1..]) {
-                        *o += wl * v;
-                    }
-                }
-            }
-        }
-        // Controlled frames keep their own update.
-        for ((dst, src), (&c, &k)) in out
+        let row = |t: usize| &u[t * width..(t + 1) * width];
+        for ((t, dst), (height, local)) in out
             .chunks_exact_mut(width)
-            .zip(u.chunks_exact(width))
-            .zip(self.controlled.iter().zip(&self.keyframes))
+            .enumerate()
+            .zip(self.height.iter().zip(&self.local))
         {
-            if c {
-                dst[ROOT_HEIGHT_DIM] = src[ROOT_HEIGHT_DIM];
-            }
-            if k {
-                dst[ROOT_HEIGHT_DIM + 1..].copy_from_slice(&src[ROOT_HEIGHT_DIM + 1..]);
+            dst[..ROOT_VELOCITY_DIMS].copy_from_slice(&row(t)[..ROOT_VELOCITY_DIMS]);
+            let [(a, wa), (b, wb)] = *height;
+            dst[ROOT_HEIGHT_DIM] = wa * row(a)[ROOT_HEIGHT_DIM] + wb * row(b)[ROOT_HEIGHT_DIM];
+            let [(a, wa), (b, wb)] = *local;
+            let (ua, ub) = (
+                &row(a)[ROOT_HEIGHT_DIM + 1..],
+                &row(b)[ROOT_HEIGHT_DIM + 1..],
+            );
+            for ((o, &va), &vb) in dst[ROOT_HEIGHT_DIM + 1..].iter_mut().zip(ua).zip(ub) {
+                *o = wa * va + wb * vb;
             }
         }
     }
@@ -993,6 +978,16 @@ mod tests {
         assert!(out[12 * width..12 * width + ROOT_VELOCITY_DIMS]
             .iter()
             .all(|&v| v == 0.0));
+        // Between two keyframes (10 and 14) a frame interpolates their updates linearly,
+        // each side damped by its Gaussian weight; frames beyond reach of both stay still.
+        let marked: Vec<bool> = (0..frames).map(|t| t == 10 || t == 14).collect();
+        TemporalSmoothing::new(3.0, &marked, &marked).apply(&u, width, &mut out);
+        let g = |d: f32| (-d * d / 18.0).exp();
+        for k in ROOT_HEIGHT_DIM..width {
+            let expected = g(1.0) * 0.75 * u[10 * width + k] + g(3.0) * 0.25 * u[14 * width + k];
+            assert!((out[11 * width + k] - expected).abs() < 1e-6);
+        }
+        assert!(out[..width].iter().skip(ROOT_HEIGHT_DIM).all(|&v| v == 0.0));
     }
 
     /// Loss by recovering joints with the forward kernel, for finite differences.

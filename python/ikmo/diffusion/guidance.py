@@ -10,8 +10,9 @@ breaking the motion:
 * ``P`` (:meth:`MotionOptimization.preconditioner`): the losses are means, so each control's
   pull is scaled back up by the number of controls (:meth:`~MotionOptimization.density_scale`),
   and the root's rotational velocity is damped (a turn early on swings every later frame).
-* ``S`` (``smooth_frames``): each frame's update is spread over its neighbours with a Gaussian,
-  so a keyframe bends the motion toward it instead of making that one frame pop.
+* ``S`` (``smooth_frames``): the frames between controls follow the nearest control on each
+  side (linear interpolation, damped by a Gaussian of the distance), so a keyframe bends the
+  motion toward it instead of making that one frame pop.
 * The schedule: each original step t ≥ ``late_t`` counts ``early_iters`` iterations and a
   step of a respaced chain runs those of all the original steps it spans. The late block
   (original t < ``late_t``, ``late_iters`` each) is run in one go, annealed, on the step that
@@ -302,38 +303,57 @@ class MotionOptimization:
         """The update spread over neighbouring frames (the torch twin of the Rust kernel's
         ``TemporalSmoothing``). The frames ``m`` whose controls move those dims (any control
         for the root height, keyframes for the joint positions) keep their own update; every
-        other frame takes ``Σ_s w(t−s) u(s) / max(1, Σ_s w(t−s) m(s))``, with a peak-1
-        Gaussian ``w`` of width ``smooth_frames`` cut at 3σ. A lone keyframe keeps its full
-        update and its neighbours follow, so the motion bends toward it instead of popping at
-        one frame; dense controls are not averaged with each other, which low-passed them.
-        The root velocities are left as they are: their gradient already sums the errors of
-        every later frame."""
+        other frame ``t`` follows the nearest marked frame on each side within 3σ
+        (σ = ``smooth_frames``), ``a < t < b``:
+        ``w(t−a)·(b−t)/(b−a)·u(a) + w(b−t)·(t−a)/(b−a)·u(b)`` with ``w(d) = exp(−d²/2σ²)``, or
+        ``w(d)·u`` of the one side in reach. A lone keyframe keeps its full update and its
+        neighbours follow, so the motion bends toward it instead of popping at one frame;
+        between close keyframes the update is interpolated linearly, so the frames next to a
+        keyframe move almost as it does (a Gaussian average over all keyframes in reach gave
+        them the mean of several and left a kink at each keyframe). The root velocities are
+        left as they are: their gradient already sums the errors of every later frame."""
         sigma = self.cfg.smooth_frames
         if sigma <= 0:
             return update
         if not hasattr(self, "_smooth"):
-            radius = math.ceil(3 * sigma)
-            d = torch.arange(-radius, radius + 1, dtype=torch.float32, device=update.device)
-            w = torch.exp(-(d**2) / (2 * sigma * sigma)).view(1, 1, -1)
             if self.cfg.objective == "joints":
                 controlled, keyframes = self._mask.any(dim=-1), self._mask[..., 1:].any(dim=-1)
             else:
                 controlled, keyframes = self.controls.traj_mask | self.controls.pose_mask, self.controls.pose_mask
+            radius = math.ceil(3 * sigma)
+            self._smooth = tuple(_nearest_sources(m.to(update.device), radius, sigma) for m in (controlled, keyframes))
+        vel, height, local = update[..., :ROOT_VELOCITY_DIMS], update[..., 3:4], update[..., 4:]
+        return torch.cat([vel, _interpolated(height, *self._smooth[0]), _interpolated(local, *self._smooth[1])], dim=-1)
 
-            def norm(marked: torch.Tensor) -> torch.Tensor:  # [B, T, 1]
-                count = torch.nn.functional.conv1d(marked.float().to(update.device)[:, None], w, padding=radius)
-                return 1.0 / count.clamp(min=1.0).transpose(1, 2)
 
-            own = (controlled[..., None].to(update.device), keyframes[..., None].to(update.device))  # [B, T, 1]
-            self._smooth = (w, radius, norm(controlled), norm(keyframes), own)
-        w, radius, height_norm, local_norm, (own_height, own_local) = self._smooth
-        vel, rest = update[..., :ROOT_VELOCITY_DIMS], update[..., ROOT_VELOCITY_DIMS:]
-        b, t, d = rest.shape
-        flat = rest.permute(0, 2, 1).reshape(b * d, 1, t).float()
-        out = torch.nn.functional.conv1d(flat, w, padding=radius).reshape(b, d, t).permute(0, 2, 1)
-        height = torch.where(own_height, rest[..., :1].float(), out[..., :1] * height_norm)
-        local = torch.where(own_local, rest[..., 1:].float(), out[..., 1:] * local_norm)
-        return torch.cat([vel, height.to(update.dtype), local.to(update.dtype)], dim=-1)
+def _nearest_sources(marked: torch.Tensor, radius: int, sigma: float) -> tuple[torch.Tensor, ...]:
+    """For ``marked [B, T]``: per frame the two source frames and weights of
+    :meth:`MotionOptimization.smoothed` (``[B, T, 1]`` each; a marked frame is its own source)."""
+    b, t = marked.shape
+    frame = torch.arange(t, device=marked.device).expand(b, t)
+    before = torch.where(marked, frame, torch.full_like(frame, -1)).cummax(dim=1).values
+    after = torch.where(marked, frame, torch.full_like(frame, 2 * t)).flip(1).cummin(dim=1).values.flip(1)
+    da, db = (frame - before).float(), (after - frame).float()
+    has_a, has_b = (before >= 0) & (da <= radius), (after < t) & (db <= radius)
+
+    def w(d: torch.Tensor) -> torch.Tensor:
+        return torch.exp(-(d * d) / (2 * sigma * sigma))
+
+    span = (da + db).clamp(min=1)
+    wa = torch.where(has_a & has_b, w(da) * db / span, torch.where(has_a, w(da), 0.0))
+    wb = torch.where(has_a & has_b, w(db) * da / span, torch.where(has_b, w(db), 0.0))
+    wa = torch.where(marked, 1.0, wa)
+    wb = torch.where(marked, 0.0, wb)
+    ia, ib = before.clamp(0, t - 1), after.clamp(0, t - 1)
+    return ia[..., None], wa[..., None], ib[..., None], wb[..., None]
+
+
+def _interpolated(u: torch.Tensor, ia: torch.Tensor, wa: torch.Tensor, ib: torch.Tensor, wb: torch.Tensor) -> torch.Tensor:
+    """``wa·u[ia] + wb·u[ib]`` along time for ``u [B, T, D]``."""
+    d = u.shape[-1]
+    ua = torch.gather(u, 1, ia.expand(-1, -1, d))
+    ub = torch.gather(u, 1, ib.expand(-1, -1, d))
+    return (wa.to(u.dtype) * ua + wb.to(u.dtype) * ub).to(u.dtype)
 
 
 def joint_targets(controls: Controls) -> tuple[torch.Tensor, torch.Tensor]:
