@@ -78,7 +78,7 @@ def generate_motions(
 ) -> list[MotionFile]:
     """``samples`` motions for ``spec`` (seeds ``options.seed + i``), with their controls.
     ``foot_cleanup`` pins planted feet (:func:`ikmo.postprocess.fix_foot_skating`) in the
-    joints; the stored features stay the model's own output."""
+    joints; the stored features stay the sampler's output (foot planting included, if on)."""
     opts = options or GenerationOptions()
     c = spec.to_controls()
     t = spec.length
