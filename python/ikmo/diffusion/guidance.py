@@ -4,7 +4,7 @@ controls, where OmniControl applies its spatial guidance.
 At each reverse step the posterior mean μ is moved ``n`` times by
 ``μ ← μ − τ · max(σ², σ²_min) · S(P ⊙ ∇_μ [α L_traj(μ) + (1 − α) L_pose(μ)])``, with the
 adaptive α of the paper and the gradient from the Rust kernel on CPU (the torch twin
-elsewhere). Three additions over the paper's plain step make it reach its targets without
+elsewhere). Four additions over the paper's plain step make it reach its targets without
 breaking the motion:
 
 * ``P`` (:meth:`MotionOptimization.preconditioner`): the losses are means, so each control's
