@@ -91,6 +91,27 @@ def _safe_norm(x: torch.Tensor) -> torch.Tensor:
     return torch.where(nonzero, torch.sqrt(torch.where(nonzero, sq, torch.ones_like(sq))), torch.zeros_like(sq))
 
 
+def control_distances(
+    joints: torch.Tensor,
+    traj: torch.Tensor,
+    traj_mask: torch.Tensor,
+    pose: torch.Tensor,
+    pose_mask: torch.Tensor,
+    skeleton: str | Skeleton = "humanml3d",
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-frame distances ``[B, T]`` in metres of ``joints [B, T, J, 3]`` from the controls:
+    the pelvis from its trajectory point, and the mean joint distance from the keyframe pose
+    placed by :func:`align`. Uncontrolled frames read their (possibly NaN) targets as zeros,
+    so their entries are finite but meaningless: mask them."""
+    unit = resolve(skeleton).units_per_metre
+    traj_mask = traj_mask.bool()
+    traj = torch.where(traj_mask[..., None], traj, torch.zeros_like(traj))
+    pose = torch.where(pose_mask.bool()[..., None, None], pose, torch.zeros_like(pose))
+    traj_dist = _safe_norm((joints[..., 0, :] - traj) / unit)
+    pose_dist = _safe_norm((align(joints, pose, traj, traj_mask) - joints) / unit).mean(-1)
+    return traj_dist, pose_dist
+
+
 def guidance_loss(
     z: torch.Tensor,
     mean: torch.Tensor,
@@ -104,20 +125,11 @@ def guidance_loss(
     """The Motion Optimization loss of normalised features ``z [B, T, D]`` (see ikmo-kin's
     ``guidance`` module for the formulas); ``alpha`` is detached, as the paper treats it."""
     skel = resolve(skeleton)
-    unit = skel.units_per_metre
     joints = recover_from_ric(z * std + mean, skel)
-    traj_mask = traj_mask.bool()
-    pose_mask = pose_mask.bool()
+    traj_dist, pose_dist = control_distances(joints, traj, traj_mask, pose, pose_mask, skel)
     tm = traj_mask.to(joints.dtype)
     pm = pose_mask.to(joints.dtype)
-    traj = torch.where(traj_mask[..., None], traj, torch.zeros_like(traj))
-    pose = torch.where(pose_mask[..., None, None], pose, torch.zeros_like(pose))
-
-    traj_dist = _safe_norm((joints[..., 0, :] - traj) / unit)
     l_traj = (traj_dist * tm).sum(-1) / tm.sum(-1).clamp(min=1)
-
-    target = align(joints, pose, traj, traj_mask)
-    pose_dist = _safe_norm((target - joints) / unit).mean(-1)
     l_pose = (pose_dist * pm).sum(-1) / pm.sum(-1).clamp(min=1)
 
     total_raw = l_traj + l_pose

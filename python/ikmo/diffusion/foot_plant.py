@@ -135,17 +135,14 @@ def plant_feet(
     planted = grounded_transitions(joints, skeleton, cfg, x, frame_mask)
     lengths = _bone_lengths(legs)
     valid = frame_mask[..., None, None].expand_as(lengths)
-    rest = torch.stack(
-        [torch.nanmedian(torch.where(valid[b], lengths[b], torch.nan), dim=0).values for b in range(x.shape[0])]
-    )[:, None]  # [B, 1, 2, L-1]
+    rest = torch.nanmedian(torch.where(valid, lengths, torch.nan), dim=1, keepdim=True).values  # [B, 1, 2, L-1]
     movable = frame_mask.clone()
     if fixed is not None:
         movable &= ~fixed.bool()
-    movable = movable[..., None, None, None].to(x.dtype)
-    below_hip = torch.zeros_like(legs[:1, :1, :1, :, :1])
-    below_hip[..., 1:, :] = 1.0
+    below_hip = (torch.arange(index.shape[1], device=x.device) > 0).to(x.dtype)  # the hips stay put
+    moves = movable[..., None, None, None].to(x.dtype) * below_hip[:, None]  # [B, T, 1, L, 1]
     for _ in range(cfg.iters):
-        legs = legs - cfg.step * movable * below_hip * _energy_gradient(legs, planted, rest, cfg.bone_weight)
+        legs = legs - cfg.step * moves * _energy_gradient(legs, planted, rest, cfg.bone_weight)
 
     # Back to root-relative positions in the heading frame (the inverse of recover_from_ric).
     quat, root = root_rotation_and_position(x)

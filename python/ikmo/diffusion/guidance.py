@@ -274,13 +274,9 @@ class MotionOptimization:
         """``[B]`` metres: the largest distance of a controlled pelvis from its trajectory point
         or of a keyframe's joints (mean, after Align) from the pose; 0 without controls."""
         c = self.controls
-        unit = self.skeleton.units_per_metre
         joints = kinematics.recover_from_ric(x.float() * self.std.to(x.device) + self.mean.to(x.device), self.skeleton)
-        traj = torch.where(c.traj_mask[..., None], c.traj, torch.zeros_like(c.traj))
-        traj_err = ((joints[..., 0, :] - traj).norm(dim=-1) / unit) * c.traj_mask
-        target = kinematics.align(joints, c.poses, traj, c.traj_mask)
-        pose_err = ((target - joints).norm(dim=-1).mean(-1) / unit) * c.pose_mask
-        return torch.maximum(traj_err.amax(dim=-1), pose_err.amax(dim=-1))
+        traj_err, pose_err = kinematics.control_distances(joints, c.traj, c.traj_mask, c.poses, c.pose_mask, self.skeleton)
+        return torch.maximum((traj_err * c.traj_mask).amax(dim=-1), (pose_err * c.pose_mask).amax(dim=-1))
 
     def _retry_misses(self, x: torch.Tensor, step: torch.Tensor, iters: int, anneal: bool) -> torch.Tensor:
         """Re-runs the refinement on the sequences whose :meth:`worst_miss` is still above
