@@ -16,6 +16,9 @@ cargo clippy -p ikmo-kin --features python --lib -- -D warnings
 step "ruff"
 ruff check python tests benchmarks blender
 
+step "stubtest (python/ikmo/_kin.pyi against the built extension)"
+python -m mypy.stubtest ikmo._kin
+
 step "cargo test --workspace"
 cargo test --workspace
 

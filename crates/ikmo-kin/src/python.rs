@@ -6,8 +6,7 @@ use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyArray3, PyArray4, PyReadonlyArray1, PyReadonlyArray2,
     PyReadonlyArray3, PyReadonlyArray4, PyReadwriteArray3,
 };
-use pyo3::create_exception;
-use pyo3::exceptions::PyValueError;
+use pyo3::marker::Ungil;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -16,19 +15,115 @@ use crate::guidance::{Controls, Descent, Objective};
 use crate::process::ProcessOptions;
 use crate::skeleton::Skeleton;
 
-create_exception!(
-    _kin,
-    KinematicsError,
-    PyValueError,
-    "Bad input to an ikmo-kin kernel (a ValueError)."
-);
+/// The `_kin` exception classes: one per [`KinError`] variant, all under one `KinError`
+/// base (a `ValueError`), so Python can tell the kinds apart by class, never by message.
+mod exc {
+    use pyo3::create_exception;
+    use pyo3::exceptions::PyValueError;
 
+    create_exception!(
+        ikmo._kin,
+        KinError,
+        PyValueError,
+        "Bad input to an ikmo-kin kernel (a ValueError); base of the kernel's error classes."
+    );
+    create_exception!(
+        ikmo._kin,
+        KinShapeError,
+        KinError,
+        "An array has the wrong rank or size."
+    );
+    create_exception!(
+        ikmo._kin,
+        KinMismatchError,
+        KinError,
+        "Two arguments disagree on a shared dimension."
+    );
+    create_exception!(
+        ikmo._kin,
+        KinNonFiniteError,
+        KinError,
+        "A value the computation uses is NaN or infinite."
+    );
+    create_exception!(
+        ikmo._kin,
+        KinTooShortError,
+        KinError,
+        "A sequence has too few frames for the operation."
+    );
+    create_exception!(
+        ikmo._kin,
+        KinUnknownSkeletonError,
+        KinError,
+        "A skeleton name ikmo does not know."
+    );
+    create_exception!(
+        ikmo._kin,
+        KinDegenerateError,
+        KinError,
+        "The input is geometrically degenerate (for example coincident joints)."
+    );
+}
+
+/// The Python exception of `err`: its variant's class, carrying the message.
 fn to_py(err: KinError) -> PyErr {
-    KinematicsError::new_err(err.to_string())
+    let msg = err.to_string();
+    match err {
+        KinError::Shape { .. } => exc::KinShapeError::new_err(msg),
+        KinError::Mismatch { .. } => exc::KinMismatchError::new_err(msg),
+        KinError::NonFinite { .. } => exc::KinNonFiniteError::new_err(msg),
+        KinError::TooShort { .. } => exc::KinTooShortError::new_err(msg),
+        KinError::UnknownSkeleton(_) => exc::KinUnknownSkeletonError::new_err(msg),
+        KinError::Degenerate { .. } => exc::KinDegenerateError::new_err(msg),
+    }
 }
 
 fn skeleton(name: &str) -> PyResult<&'static Skeleton> {
     Skeleton::from_name(name).map_err(to_py)
+}
+
+/// Runs `kernel` with the GIL released, its error as the matching Python exception.
+fn released<T: Send>(
+    py: Python<'_>,
+    kernel: impl Ungil + FnOnce() -> crate::Result<T>,
+) -> PyResult<T> {
+    py.detach(kernel).map_err(to_py)
+}
+
+/// The [`Controls`] of IKMo's objective over the bindings' numpy arguments.
+fn controls<'a>(
+    traj: &'a PyReadonlyArray3<'_, f32>,
+    traj_mask: &'a PyReadonlyArray2<'_, bool>,
+    pose: &'a PyReadonlyArray4<'_, f32>,
+    pose_mask: &'a PyReadonlyArray2<'_, bool>,
+    pose_joint_mask: &'a Option<PyReadonlyArray3<'_, bool>>,
+) -> Controls<'a> {
+    Controls {
+        pose_joint_mask: pose_joint_mask.as_ref().map(|m| m.as_array()),
+        ..Controls::new(
+            traj.as_array(),
+            traj_mask.as_array(),
+            pose.as_array(),
+            pose_mask.as_array(),
+        )
+    }
+}
+
+/// The [`Descent`] settings of the descend bindings.
+fn descent<'a>(
+    step: &'a PyReadonlyArray1<'_, f32>,
+    precondition: Option<&'a PyReadonlyArray3<'_, f32>>,
+    iters: usize,
+    anneal: bool,
+    smooth_frames: f32,
+) -> Descent<'a> {
+    Descent {
+        step: step.as_array(),
+        precondition: precondition.map(|p| p.as_array()),
+        iters,
+        anneal,
+        smooth_frames,
+    }
 }
 
 /// Skeleton facts as a dict of plain Python values (the one source of the skeleton tables).
@@ -74,22 +169,17 @@ fn recover_joints<'py>(
 ) -> PyResult<Bound<'py, PyArray4<f32>>> {
     let skel = skeleton(skeleton_name)?;
     let view = features.as_array();
-    let out = py
-        .detach(|| crate::recover::recover_joints(view, skel))
-        .map_err(to_py)?;
-    Ok(out.into_pyarray(py))
+    Ok(released(py, || crate::recover::recover_joints(view, skel))?.into_pyarray(py))
 }
 
 /// Joints `[B, T, J, 3]` → features `[B, T-1, D]` and the normalised joints `[B, T, J, 3]`
 /// they encode (both float64).
 #[pyfunction]
 #[pyo3(signature = (joints, skeleton_name, target_offsets=None, contact_threshold=None))]
+#[rustfmt::skip] // the parameter list packed: each binding must spell out its Python signature
 fn features_from_joints<'py>(
-    py: Python<'py>,
-    joints: PyReadonlyArray4<'py, f32>,
-    skeleton_name: &str,
-    target_offsets: Option<PyReadonlyArray2<'py, f64>>,
-    contact_threshold: Option<f64>,
+    py: Python<'py>, joints: PyReadonlyArray4<'py, f32>, skeleton_name: &str,
+    target_offsets: Option<PyReadonlyArray2<'py, f64>>, contact_threshold: Option<f64>,
 ) -> PyResult<FeaturesAndJoints<'py>> {
     let skel = skeleton(skeleton_name)?;
     let mut opts = ProcessOptions::for_skeleton(skel);
@@ -108,20 +198,18 @@ fn features_from_joints<'py>(
         opts.contact_threshold = c;
     }
     let view = joints.as_array();
-    let (feats, pos) = py
-        .detach(|| crate::process::features_and_positions(view, skel, &opts))
-        .map_err(to_py)?;
+    let (feats, pos) = released(py, || {
+        crate::process::features_and_positions(view, skel, &opts)
+    })?;
     Ok((feats.into_pyarray(py), pos.into_pyarray(py)))
 }
 
 /// Align keyframe poses onto the trajectory or the generated root (`[B, T, J, 3]`).
 #[pyfunction]
+#[rustfmt::skip] // the parameter list packed: each binding must spell out its Python signature
 fn align_pose<'py>(
-    py: Python<'py>,
-    gen_joints: PyReadonlyArray4<'py, f32>,
-    pose: PyReadonlyArray4<'py, f32>,
-    pose_mask: PyReadonlyArray2<'py, bool>,
-    traj: PyReadonlyArray3<'py, f32>,
+    py: Python<'py>, gen_joints: PyReadonlyArray4<'py, f32>, pose: PyReadonlyArray4<'py, f32>,
+    pose_mask: PyReadonlyArray2<'py, bool>, traj: PyReadonlyArray3<'py, f32>,
     traj_mask: PyReadonlyArray2<'py, bool>,
 ) -> PyResult<Bound<'py, PyArray4<f32>>> {
     let (g, p, pm, t, tm) = (
@@ -131,61 +219,61 @@ fn align_pose<'py>(
         traj.as_array(),
         traj_mask.as_array(),
     );
-    let out = py
-        .detach(|| crate::align::align_pose(g, p, pm, t, tm))
-        .map_err(to_py)?;
-    Ok(out.into_pyarray(py))
+    Ok(released(py, || crate::align::align_pose(g, p, pm, t, tm))?.into_pyarray(py))
 }
 
 /// Foot-skating ratio per sequence `[B]`.
 #[pyfunction]
 #[pyo3(signature = (joints, skeleton_name, lengths=None))]
+#[rustfmt::skip] // the parameter list packed: each binding must spell out its Python signature
 fn skating_ratio<'py>(
-    py: Python<'py>,
-    joints: PyReadonlyArray4<'py, f32>,
-    skeleton_name: &str,
+    py: Python<'py>, joints: PyReadonlyArray4<'py, f32>, skeleton_name: &str,
     lengths: Option<Vec<usize>>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let skel = skeleton(skeleton_name)?;
     let view = joints.as_array();
-    let out = py
-        .detach(|| crate::metrics::skating_ratio(view, skel, lengths.as_deref()))
-        .map_err(to_py)?;
+    let out = released(py, || {
+        crate::metrics::skating_ratio(view, skel, lengths.as_deref())
+    })?;
     Ok(out.into_pyarray(py))
 }
 
-/// Control error rows `[B, 5]`.
-#[pyfunction]
-fn control_errors<'py>(
-    py: Python<'py>,
-    joints: PyReadonlyArray4<'py, f32>,
-    hint: PyReadonlyArray4<'py, f32>,
-    mask: PyReadonlyArray3<'py, bool>,
-    skeleton_name: &str,
-) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let skel = skeleton(skeleton_name)?;
-    let (j, h, m) = (joints.as_array(), hint.as_array(), mask.as_array());
-    let out = py
-        .detach(|| crate::metrics::control_errors(j, h, m, skel))
-        .map_err(to_py)?;
-    Ok(out.into_pyarray(py))
+/// A binding of a metric of generated joints against targets and a mask, computed with the
+/// GIL released: one definition for every metric of that shape.
+macro_rules! metric_binding {
+    ($(#[$doc:meta])* $name:ident($target:ident, $mask:ident: $mask_array:ident) -> $out:ident) => {
+        $(#[$doc])*
+        #[pyfunction]
+        fn $name<'py>(
+            py: Python<'py>,
+            joints: PyReadonlyArray4<'py, f32>,
+            $target: PyReadonlyArray4<'py, f32>,
+            $mask: $mask_array<'py, bool>,
+            skeleton_name: &str,
+        ) -> PyResult<Bound<'py, $out<f64>>> {
+            let (j, t, m) = (joints.as_array(), $target.as_array(), $mask.as_array());
+            metric(py, skeleton_name, |skel| crate::metrics::$name(j, t, m, skel))
+        }
+    };
 }
 
-/// Pose Dist per sequence `[B]`.
-#[pyfunction]
-fn pose_dist<'py>(
+metric_binding!(
+    /// Control error rows `[B, 5]`.
+    control_errors(hint, mask: PyReadonlyArray3) -> PyArray2
+);
+metric_binding!(
+    /// Pose Dist per sequence `[B]`.
+    pose_dist(poses, pose_mask: PyReadonlyArray2) -> PyArray1
+);
+
+/// A metric of the skeleton called `skeleton_name`, computed with the GIL released.
+fn metric<'py, D: ndarray::Dimension>(
     py: Python<'py>,
-    joints: PyReadonlyArray4<'py, f32>,
-    poses: PyReadonlyArray4<'py, f32>,
-    pose_mask: PyReadonlyArray2<'py, bool>,
     skeleton_name: &str,
-) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    f: impl FnOnce(&'static Skeleton) -> crate::error::Result<ndarray::Array<f64, D>> + Send,
+) -> PyResult<Bound<'py, numpy::PyArray<f64, D>>> {
     let skel = skeleton(skeleton_name)?;
-    let (j, p, m) = (joints.as_array(), poses.as_array(), pose_mask.as_array());
-    let out = py
-        .detach(|| crate::metrics::pose_dist(j, p, m, skel))
-        .map_err(to_py)?;
-    Ok(out.into_pyarray(py))
+    Ok(released(py, || f(skel))?.into_pyarray(py))
 }
 
 type FeaturesAndJoints<'py> = (Bound<'py, PyArray3<f64>>, Bound<'py, PyArray4<f64>>);
@@ -201,30 +289,25 @@ type GuidanceArrays<'py> = (
 );
 
 /// `(l_traj [B], l_pose [B], alpha [B], grad [B, T, D])` of the Motion Optimization loss.
+/// `pose_joint_mask` (`[B, T, J]` bool, default all joints) picks the joints of each keyframe
+/// that count.
 #[pyfunction]
+#[pyo3(signature = (z, mean, std, traj, traj_mask, pose, pose_mask, skeleton_name, pose_joint_mask=None))]
 #[allow(clippy::too_many_arguments)]
+#[rustfmt::skip] // the parameter list packed: each binding must spell out its Python signature
 fn guidance_loss_grad<'py>(
-    py: Python<'py>,
-    z: PyReadonlyArray3<'py, f32>,
-    mean: PyReadonlyArray1<'py, f32>,
-    std: PyReadonlyArray1<'py, f32>,
-    traj: PyReadonlyArray3<'py, f32>,
-    traj_mask: PyReadonlyArray2<'py, bool>,
-    pose: PyReadonlyArray4<'py, f32>,
-    pose_mask: PyReadonlyArray2<'py, bool>,
-    skeleton_name: &str,
+    py: Python<'py>, z: PyReadonlyArray3<'py, f32>, mean: PyReadonlyArray1<'py, f32>,
+    std: PyReadonlyArray1<'py, f32>, traj: PyReadonlyArray3<'py, f32>,
+    traj_mask: PyReadonlyArray2<'py, bool>, pose: PyReadonlyArray4<'py, f32>,
+    pose_mask: PyReadonlyArray2<'py, bool>, skeleton_name: &str,
+    pose_joint_mask: Option<PyReadonlyArray3<'py, bool>>,
 ) -> PyResult<GuidanceArrays<'py>> {
     let skel = skeleton(skeleton_name)?;
-    let controls = Controls {
-        traj: traj.as_array(),
-        traj_mask: traj_mask.as_array(),
-        pose: pose.as_array(),
-        pose_mask: pose_mask.as_array(),
-    };
+    let controls = controls(&traj, &traj_mask, &pose, &pose_mask, &pose_joint_mask);
     let (zv, mv, sv) = (z.as_array(), mean.as_array(), std.as_array());
-    let out = py
-        .detach(|| crate::guidance::guidance_loss_grad(zv, mv, sv, &controls, skel))
-        .map_err(to_py)?;
+    let out = released(py, || {
+        crate::guidance::guidance_loss_grad(zv, mv, sv, &controls, skel)
+    })?;
     Ok((
         out.l_traj.into_pyarray(py),
         out.l_pose.into_pyarray(py),
@@ -235,14 +318,11 @@ fn guidance_loss_grad<'py>(
 
 /// `(loss [B], grad [B, T, D])` of OmniControl's joint-position guidance loss.
 #[pyfunction]
+#[rustfmt::skip] // the parameter list packed: each binding must spell out its Python signature
 fn joint_loss_grad<'py>(
-    py: Python<'py>,
-    z: PyReadonlyArray3<'py, f32>,
-    mean: PyReadonlyArray1<'py, f32>,
-    std: PyReadonlyArray1<'py, f32>,
-    hint: PyReadonlyArray4<'py, f32>,
-    mask: PyReadonlyArray3<'py, bool>,
-    skeleton_name: &str,
+    py: Python<'py>, z: PyReadonlyArray3<'py, f32>, mean: PyReadonlyArray1<'py, f32>,
+    std: PyReadonlyArray1<'py, f32>, hint: PyReadonlyArray4<'py, f32>,
+    mask: PyReadonlyArray3<'py, bool>, skeleton_name: &str,
 ) -> PyResult<LossAndGrad<'py>> {
     let skel = skeleton(skeleton_name)?;
     let (zv, mv, sv, hv, kv) = (
@@ -252,65 +332,46 @@ fn joint_loss_grad<'py>(
         hint.as_array(),
         mask.as_array(),
     );
-    let (loss, grad) = py
-        .detach(|| crate::guidance::joint_loss_grad(zv, mv, sv, hv, kv, skel))
-        .map_err(to_py)?;
+    let (loss, grad) = released(py, || {
+        crate::guidance::joint_loss_grad(zv, mv, sv, hv, kv, skel)
+    })?;
     Ok((loss.into_pyarray(py), grad.into_pyarray(py)))
 }
 
 /// `iters` steps of gradient descent on `z` in place (see `guidance::descend`) toward IKMo's
 /// objective; returns `(l_traj [B], l_pose [B])` at the last iterate evaluated.
+/// `pose_joint_mask` as in `guidance_loss_grad`.
 #[pyfunction]
-#[pyo3(signature = (z, mean, std, traj, traj_mask, pose, pose_mask, skeleton_name, step, precondition, iters, anneal, smooth_frames=0.0))]
+#[pyo3(signature = (z, mean, std, traj, traj_mask, pose, pose_mask, skeleton_name, step, precondition, iters, anneal, smooth_frames=0.0, pose_joint_mask=None))]
 #[allow(clippy::too_many_arguments)]
+#[rustfmt::skip] // the parameter list packed: each binding must spell out its Python signature
 fn guidance_descend<'py>(
-    py: Python<'py>,
-    mut z: PyReadwriteArray3<'py, f32>,
-    mean: PyReadonlyArray1<'py, f32>,
-    std: PyReadonlyArray1<'py, f32>,
-    traj: PyReadonlyArray3<'py, f32>,
-    traj_mask: PyReadonlyArray2<'py, bool>,
-    pose: PyReadonlyArray4<'py, f32>,
-    pose_mask: PyReadonlyArray2<'py, bool>,
-    skeleton_name: &str,
-    step: PyReadonlyArray1<'py, f32>,
-    precondition: Option<PyReadonlyArray3<'py, f32>>,
-    iters: usize,
-    anneal: bool,
-    smooth_frames: f32,
+    py: Python<'py>, mut z: PyReadwriteArray3<'py, f32>, mean: PyReadonlyArray1<'py, f32>,
+    std: PyReadonlyArray1<'py, f32>, traj: PyReadonlyArray3<'py, f32>,
+    traj_mask: PyReadonlyArray2<'py, bool>, pose: PyReadonlyArray4<'py, f32>,
+    pose_mask: PyReadonlyArray2<'py, bool>, skeleton_name: &str, step: PyReadonlyArray1<'py, f32>,
+    precondition: Option<PyReadonlyArray3<'py, f32>>, iters: usize, anneal: bool,
+    smooth_frames: f32, pose_joint_mask: Option<PyReadonlyArray3<'py, bool>>,
 ) -> PyResult<LossPair<'py>> {
     let skel = skeleton(skeleton_name)?;
-    let objective = Objective::Ikmo(Controls {
-        traj: traj.as_array(),
-        traj_mask: traj_mask.as_array(),
-        pose: pose.as_array(),
-        pose_mask: pose_mask.as_array(),
-    });
-    let descent = Descent {
-        step: step.as_array(),
-        precondition: precondition.as_ref().map(|p| p.as_array()),
-        iters,
-        anneal,
-        smooth_frames,
-    };
+    let controls = controls(&traj, &traj_mask, &pose, &pose_mask, &pose_joint_mask);
+    let objective = Objective::Ikmo(controls);
+    let descent = descent(&step, precondition.as_ref(), iters, anneal, smooth_frames);
     let (first, second) = run_descent(py, &mut z, &mean, &std, &objective, skel, &descent)?;
     Ok((first.into_pyarray(py), second.into_pyarray(py)))
 }
 
 /// Runs `guidance::descend` on `z` in place with the GIL released.
+#[rustfmt::skip] // the parameter list packed: each binding must spell out its Python signature
 fn run_descent(
-    py: Python<'_>,
-    z: &mut PyReadwriteArray3<'_, f32>,
-    mean: &PyReadonlyArray1<'_, f32>,
-    std: &PyReadonlyArray1<'_, f32>,
-    objective: &Objective,
-    skel: &Skeleton,
-    descent: &Descent,
+    py: Python<'_>, z: &mut PyReadwriteArray3<'_, f32>, mean: &PyReadonlyArray1<'_, f32>,
+    std: &PyReadonlyArray1<'_, f32>, objective: &Objective, skel: &Skeleton, descent: &Descent,
 ) -> PyResult<(ndarray::Array1<f32>, ndarray::Array1<f32>)> {
     let (mv, sv) = (mean.as_array(), std.as_array());
     let zv = z.as_array_mut();
-    py.detach(|| crate::guidance::descend(zv, mv, sv, objective, skel, descent))
-        .map_err(to_py)
+    released(py, || {
+        crate::guidance::descend(zv, mv, sv, objective, skel, descent)
+    })
 }
 
 /// `iters` steps of gradient descent on `z` in place toward OmniControl's joint objective;
@@ -318,31 +379,19 @@ fn run_descent(
 #[pyfunction]
 #[pyo3(signature = (z, mean, std, hint, mask, skeleton_name, step, iters, anneal, smooth_frames=0.0))]
 #[allow(clippy::too_many_arguments)]
+#[rustfmt::skip] // the parameter list packed: each binding must spell out its Python signature
 fn joint_descend<'py>(
-    py: Python<'py>,
-    mut z: PyReadwriteArray3<'py, f32>,
-    mean: PyReadonlyArray1<'py, f32>,
-    std: PyReadonlyArray1<'py, f32>,
-    hint: PyReadonlyArray4<'py, f32>,
-    mask: PyReadonlyArray3<'py, bool>,
-    skeleton_name: &str,
-    step: PyReadonlyArray1<'py, f32>,
-    iters: usize,
-    anneal: bool,
-    smooth_frames: f32,
+    py: Python<'py>, mut z: PyReadwriteArray3<'py, f32>, mean: PyReadonlyArray1<'py, f32>,
+    std: PyReadonlyArray1<'py, f32>, hint: PyReadonlyArray4<'py, f32>,
+    mask: PyReadonlyArray3<'py, bool>, skeleton_name: &str, step: PyReadonlyArray1<'py, f32>,
+    iters: usize, anneal: bool, smooth_frames: f32,
 ) -> PyResult<Bound<'py, PyArray1<f32>>> {
     let skel = skeleton(skeleton_name)?;
     let objective = Objective::Joints {
         hint: hint.as_array(),
         mask: mask.as_array(),
     };
-    let descent = Descent {
-        step: step.as_array(),
-        precondition: None,
-        iters,
-        anneal,
-        smooth_frames,
-    };
+    let descent = descent(&step, None, iters, anneal, smooth_frames);
     let (loss, _) = run_descent(py, &mut z, &mean, &std, &objective, skel, &descent)?;
     Ok(loss.into_pyarray(py))
 }
@@ -355,7 +404,20 @@ fn num_threads() -> usize {
 
 #[pymodule]
 fn _kin(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    m.add("KinematicsError", m.py().get_type::<KinematicsError>())?;
+    let py = m.py();
+    m.add("KinError", py.get_type::<exc::KinError>())?;
+    m.add("KinShapeError", py.get_type::<exc::KinShapeError>())?;
+    m.add("KinMismatchError", py.get_type::<exc::KinMismatchError>())?;
+    m.add("KinNonFiniteError", py.get_type::<exc::KinNonFiniteError>())?;
+    m.add("KinTooShortError", py.get_type::<exc::KinTooShortError>())?;
+    m.add(
+        "KinUnknownSkeletonError",
+        py.get_type::<exc::KinUnknownSkeletonError>(),
+    )?;
+    m.add(
+        "KinDegenerateError",
+        py.get_type::<exc::KinDegenerateError>(),
+    )?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_function(wrap_pyfunction!(skeleton_table, m)?)?;
     m.add_function(wrap_pyfunction!(recover_joints, m)?)?;
