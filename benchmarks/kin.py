@@ -20,7 +20,7 @@ from rich.table import Table
 
 from benchmarks.numpy_reference import control_rows, skating_ratio
 from benchmarks.timing import median_ratio, side_by_side
-from ikmo import _kin, kin, kinematics
+from ikmo import kinematics
 
 
 def main() -> None:
@@ -40,7 +40,7 @@ def main() -> None:
     with torch.no_grad():
         recover = side_by_side(
             {
-                "rust": lambda: kin.recover_joints(feats),
+                "rust": lambda: kinematics.recover_joints(feats),
                 "twin": lambda: kinematics.recover_from_ric(feats_t),
                 "copy": lambda: (feats.copy(), joints_like.copy()),
             },
@@ -48,19 +48,19 @@ def main() -> None:
         )
 
     # Metrics, B=256.
-    joints = kin.recover_joints(feats)
+    joints = kinematics.recover_joints(feats)
     hint = joints + rng.normal(0, 0.2, joints.shape).astype(np.float32)
     mask = rng.random(joints.shape[:3]) < 0.1
     mask[:, 0, 0] = True
     metrics = side_by_side(
         {
-            "rust": lambda: (kin.skating_ratio(joints), kin.control_errors(joints, hint, mask)),
+            "rust": lambda: (kinematics.skating_ratio(joints), kinematics.control_errors(joints, hint, mask)),
             "numpy": lambda: (skating_ratio(joints), control_rows(joints, hint, mask)),
         },
         args.repeat,
     )
-    assert np.allclose(kin.skating_ratio(joints), skating_ratio(joints))
-    assert np.allclose(kin.control_errors(joints, hint, mask), control_rows(joints, hint, mask), atol=1e-5)
+    assert np.allclose(kinematics.skating_ratio(joints), skating_ratio(joints))
+    assert np.allclose(kinematics.control_errors(joints, hint, mask), control_rows(joints, hint, mask), atol=1e-5)
 
     # Guidance loss + gradient, B=32, T=196.
     z = rng.normal(0, 1, (32, 196, 263)).astype(np.float32)
@@ -74,13 +74,13 @@ def main() -> None:
     torch_args = [torch.from_numpy(a) for a in (z, mean, std, traj, tm, pose, pm)]
     guidance = side_by_side(
         {
-            "rust": lambda: kin.guidance_loss_grad(z, mean, std, traj, tm, pose, pm),
+            "rust": lambda: kinematics.guidance_loss_grad(z, mean, std, traj, tm, pose, pm),
             "twin": lambda: kinematics.guidance_grad_torch(*torch_args),
         },
         args.repeat,
     )
 
-    table = Table(title=f"ikmo-kin benchmark ({args.threads} threads; rayon {_kin.num_threads()}; {args.repeat} interleaved rounds of ≥ 0.1 s blocks, medians)")
+    table = Table(title=f"ikmo-kin benchmark ({args.threads} threads; rayon {kinematics.num_threads()}; {args.repeat} interleaved rounds of ≥ 0.1 s blocks, medians)")
     for col in ("kernel", "ikmo-kin (Rust)", "baseline", "baseline time", "speed-up", "target"):
         table.add_column(col)
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ikmo import kin
+from ikmo import kinematics
 from ikmo.skeleton import get_skeleton
 from tests.kin_fixtures import kit_offsets, random_motion
 
@@ -24,7 +24,7 @@ def make_dataset(root: Path, n: int = 16, frames: int = 64, seed: int = 0, skele
     feats = []
     for i in range(n):
         joints = random_motion(rng, frames + 1, walk=2.0, skeleton=skel, offsets=offsets)
-        f = kin.features_from_joints(joints, skeleton=skel, target_offsets=offsets)
+        f = kinematics.features_from_joints(joints, skeleton=skel, target_offsets=offsets)
         feats.append(f)
         np.save(root / "new_joint_vecs" / f"{i:06d}.npy", f)
         cap = CAPTIONS[i % len(CAPTIONS)]

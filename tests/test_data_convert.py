@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from ikmo import kin
+from ikmo import kinematics
 from ikmo.cli import app
 from ikmo.data import ConvertConfig, MotionDataset, convert, load_map, read_bvh
 from ikmo.data.checks import bone_angles_deg, normalise_like_humanml3d
@@ -44,7 +44,7 @@ def takes(tmp_path):
 
 
 def _decoded(out, clip_id):
-    return np.asarray(kin.recover_joints(np.load(out / "new_joint_vecs" / f"{clip_id}.npy")))
+    return np.asarray(kinematics.recover_joints(np.load(out / "new_joint_vecs" / f"{clip_id}.npy")))
 
 
 def test_convert_synthetic_takes_end_to_end(tmp_path, takes):

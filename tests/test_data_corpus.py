@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from torch.utils.data import DataLoader
 
-from ikmo import kin
+from ikmo import kinematics
 from ikmo.data import ConvertConfig, MotionDataset, collate_motions, convert, read_amc, read_bvh
 from ikmo.data.checks import bone_angles_deg, normalise_like_humanml3d
 from ikmo.data.converter import windows
@@ -140,7 +140,7 @@ def test_decoded_features_stay_within_2cm_of_the_retargeted_source(converted):
                     continue
                 a = clip.start
                 b = next(e for s, e in spans if s == a)
-                decoded = np.asarray(kin.recover_joints(np.load(out / name / "new_joint_vecs" / f"{clip.id}.npy")))
+                decoded = np.asarray(kinematics.recover_joints(np.load(out / name / "new_joint_vecs" / f"{clip.id}.npy")))
                 source = joints[a:b]
                 expected = normalise_like_humanml3d(source, HUMANML3D.target_offsets)[: len(decoded)]
                 err = float(np.linalg.norm(decoded - expected, axis=-1).max())

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ikmo import kin
+from ikmo import kinematics
 from ikmo.skeleton import HUMANML3D
 
 # caption → (root velocity xz in m/s [forward = +z], swing Hz, leg swing rad, arm action, vertical action, turn rad)
@@ -96,7 +96,7 @@ def make_class_dataset(root: Path, per_class: int = 8, frames: tuple[int, int] =
         for c, cap in enumerate(captions):
             name = f"{k:03d}{c:02d}"
             n = int(rng.integers(frames[0], frames[1] + 1))
-            f = kin.features_from_joints(class_motion(cap, n + 1, rng))
+            f = kinematics.features_from_joints(class_motion(cap, n + 1, rng))
             feats.append(f)
             np.save(root / "new_joint_vecs" / f"{name}.npy", f)
             (root / "texts" / f"{name}.txt").write_text(f"{cap}##0.0#0.0\n")  # no tokens: the tokenizer makes them

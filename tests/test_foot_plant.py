@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from ikmo import kin
+from ikmo import kinematics
 from ikmo.diffusion import FootPlantConfig, plant_feet
 from ikmo.diffusion.foot_plant import grounded_transitions, leg_chains
 from ikmo.kinematics import recover_from_ric
@@ -25,7 +25,7 @@ def sliding_features(frames: int = 60, slide: float = 0.3, seed: int = 0) -> tor
     joints[..., 1] -= joints[:, [10, 11], 1].min()  # toes on the floor
     joints[:, LEFT_FOOT, 1] = np.minimum(joints[:, LEFT_FOOT, 1], [[0.08, 0.02]])  # the left toe stays grounded
     joints[:, LEFT_FOOT, 0] += np.linspace(0, slide, frames + 1)[:, None]
-    return torch.from_numpy(kin.features_from_joints(joints))[None]
+    return torch.from_numpy(kinematics.features_from_joints(joints))[None]
 
 
 def leg_lengths(joints: torch.Tensor) -> torch.Tensor:

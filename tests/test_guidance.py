@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from ikmo import kin
+from ikmo import kinematics
 from ikmo.control import Controls
 from ikmo.diffusion import GuidanceConfig
 from ikmo.diffusion.guidance import MotionOptimization
@@ -21,10 +21,10 @@ FRAMES = 48
 def setup():
     rng = np.random.default_rng(3)
     walks = [random_motion(rng, FRAMES + 1, walk=2.0) for _ in range(6)]
-    feats = np.stack([kin.features_from_joints(w) for w in walks]).astype(np.float32)  # [6, T, 263]
+    feats = np.stack([kinematics.features_from_joints(w) for w in walks]).astype(np.float32)  # [6, T, 263]
     mean = feats.reshape(-1, feats.shape[-1]).mean(0)
     std = feats.reshape(-1, feats.shape[-1]).std(0) + 1e-2
-    target = kin.recover_joints(feats[0])  # what the guidance should reach, in its own frame
+    target = kinematics.recover_joints(feats[0])  # what the guidance should reach, in its own frame
     start = (feats[1:2] - mean) / std  # a different motion to start from
     return torch.from_numpy(mean), torch.from_numpy(std), torch.from_numpy(target[None]), torch.from_numpy(start)
 
@@ -57,25 +57,33 @@ def test_dense_controls_are_scaled_by_their_count(setup) -> None:
     np.testing.assert_allclose(s[:, 1].numpy(), expected, rtol=1e-6)
 
 
-def _final_losses(setup, cfg: GuidanceConfig, traj_frames, pose_frames) -> tuple[float, float]:
+def _final_losses(setup, cfg: GuidanceConfig, traj_frames, pose_frames, optimizer=MotionOptimization) -> tuple[float, float]:
     mean, std, target, start = setup
     controls = _controls(target, traj_frames, pose_frames)
-    mo = MotionOptimization(cfg, controls, mean, std, HUMANML3D)
+    mo = optimizer(cfg, controls, mean, std, HUMANML3D)
     x = start.clone()
     # Four early steps, then the step landing on t = 0, which runs the late block (annealed).
     for t, t_next in ((900, None), (600, None), (300, None), (100, None), (5, 0)):
         x = mo(x, torch.tensor([0.05 if t > 10 else 0.01]), t, t_next)
-    res = kin.guidance_loss_grad(x.numpy(), mean.numpy(), std.numpy(), controls.traj.numpy(), controls.traj_mask.numpy(),
+    res = kinematics.guidance_loss_grad(x.numpy(), mean.numpy(), std.numpy(), controls.traj.numpy(), controls.traj_mask.numpy(),
                                  controls.poses.numpy(), controls.pose_mask.numpy())  # fmt: skip
     return float(res.l_traj[0]), float(res.l_pose[0])
+
+
+class _WithoutDensityScale(MotionOptimization):
+    """The paper's plain step: every gradient entry unscaled by the number of controls."""
+
+    def density_scale(self, feature_dim: int) -> torch.Tensor:
+        return torch.ones(self.controls.batch, self.controls.frames, feature_dim)
 
 
 @pytest.mark.parametrize("backend", ["rust", "torch"])
 def test_dense_controls_are_followed_much_better_with_the_preconditioner(setup, backend) -> None:
     dense = list(range(FRAMES))
+    cfg = GuidanceConfig(late_iters=50, backend=backend)
     start = _final_losses(setup, GuidanceConfig(tau=0.0), dense, dense)
-    plain = _final_losses(setup, GuidanceConfig(density_scaled=False, late_iters=50, backend=backend), dense, dense)
-    scaled = _final_losses(setup, GuidanceConfig(density_scaled=True, late_iters=50, backend=backend), dense, dense)
+    plain = _final_losses(setup, cfg, dense, dense, optimizer=_WithoutDensityScale)
+    scaled = _final_losses(setup, cfg, dense, dense)
     # Same step count and strength: the preconditioned steps get further on both terms.
     assert plain[0] < start[0] and plain[1] < start[1], (start, plain)
     assert scaled[0] < 0.85 * plain[0] and scaled[1] < 0.9 * plain[1], (start, plain, scaled)
@@ -111,16 +119,14 @@ def test_the_fused_rust_loop_takes_the_same_steps_as_the_torch_loop(setup, objec
 
 
 def test_the_fused_loop_rejects_a_step_of_the_wrong_shape(setup) -> None:
-    from ikmo import _kin
-
     mean, std, target, start = setup
     c = _controls(target, [3], [10])
     z = start.numpy().copy()
     args = (mean.numpy(), std.numpy(), c.traj.numpy(), c.traj_mask.numpy(), c.poses.numpy(), c.pose_mask.numpy(), "humanml3d")
     with pytest.raises(ValueError, match="step"):
-        _kin.guidance_descend(z, *args, np.ones(2, np.float32), None, 3, False)
+        kinematics.guidance_descend(z, *args, np.ones(2, np.float32), None, 3, False)
     with pytest.raises(ValueError, match="precondition"):
-        _kin.guidance_descend(z, *args, np.ones(1, np.float32), np.ones((1, 5, 263), np.float32), 3, False)
+        kinematics.guidance_descend(z, *args, np.ones(1, np.float32), np.ones((1, 5, 263), np.float32), 3, False)
     np.testing.assert_array_equal(z, start.numpy())  # nothing was changed
 
 
@@ -130,7 +136,7 @@ def test_the_rotational_velocity_takes_damped_steps(setup) -> None:
     p, d = mo.preconditioner(263), mo.density_scale(263)
     torch.testing.assert_close(p[..., 0], 0.1 * d[..., 0])
     torch.testing.assert_close(p[..., 1:], d[..., 1:])
-    plain = MotionOptimization(GuidanceConfig(rotation_scale=1.0, density_scaled=False), _controls(target, [5], [5]), mean, std, HUMANML3D)
+    plain = MotionOptimization(GuidanceConfig(rotation_scale=1.0), _controls(target, [5], [5]), mean, std, HUMANML3D)
     assert plain.preconditioner(263) is None  # all ones: the kernel skips it
 
 
@@ -189,7 +195,7 @@ def test_smoothing_keeps_each_controlled_frame_s_own_update(setup) -> None:
 
 def test_a_sequence_still_missing_a_target_is_refined_again_and_the_others_are_not(setup) -> None:
     mean, std, target, start = setup
-    own = torch.from_numpy(kin.recover_joints((start * std + mean).numpy()))  # the start's own joints: met already
+    own = torch.from_numpy(kinematics.recover_joints((start * std + mean).numpy()))  # the start's own joints: met already
     far, met = _controls(target, [10, 20], [30]), _controls(own, [10, 20], [30])
     controls = Controls(*(torch.cat([getattr(far, k), getattr(met, k)]) for k in ("traj", "traj_mask", "poses", "pose_mask")))
     x = torch.cat([start, start])
@@ -207,3 +213,71 @@ def test_a_bad_retry_distance_is_refused_by_name() -> None:
     for value in (0.0, float("nan")):
         with pytest.raises(ValueError, match="retry_distance"):
             GuidanceConfig(retry_distance=value)
+
+
+# --- Per-joint keyframes: left-out joints pull on nothing, on both backends ------------------
+
+needs_rust_joint_mask = pytest.mark.skipif(
+    not kinematics._rust.has_joint_mask(), reason="this build of ikmo._kin has no pose_joint_mask yet"
+)
+
+
+def _partial(controls: Controls, guessed: float | None = None) -> Controls:
+    """The controls with only the pelvis and the left leg kept on each keyframe; the left-out
+    joints' targets replaced by ``guessed`` (NaN: an estimator could not see them)."""
+    keep = torch.zeros_like(controls.joint_mask)
+    keep[..., [0, 1, 4, 7, 10]] = True
+    poses = controls.poses.clone()
+    if guessed is not None:
+        poses[~keep] = guessed
+    return Controls(controls.traj, controls.traj_mask, poses, controls.pose_mask, keep)
+
+
+def test_a_full_joint_mask_takes_the_plain_path(setup) -> None:
+    mean, std, target, _ = setup
+    mo = MotionOptimization(GuidanceConfig(), _controls(target, [3], [10]), mean, std, HUMANML3D)
+    assert mo.joint_mask is None
+    mo = MotionOptimization(GuidanceConfig(), _partial(_controls(target, [3], [10])), mean, std, HUMANML3D)
+    assert mo.joint_mask is not None and mo.joint_mask.shape == (1, FRAMES, 22)
+
+
+def _guided(setup, controls: Controls, backend: str, objective: str = "ikmo", t: int = 5) -> torch.Tensor:
+    mean, std, _, start = setup
+    tau = 20.0 if objective == "ikmo" else 1.0
+    cfg = GuidanceConfig(objective=objective, tau=tau, early_iters=7, late_iters=9, min_variance=0.01, backend=backend)
+    x0 = start + 0.3 * torch.randn(start.shape, generator=torch.Generator().manual_seed(0))
+    return MotionOptimization(cfg, controls, mean, std, HUMANML3D)(x0, torch.tensor([0.02]), t, 0 if t < 10 else None)
+
+
+@pytest.mark.parametrize("objective", ["ikmo", "joints"])
+@pytest.mark.parametrize("backend", ["torch", pytest.param("rust", marks=needs_rust_joint_mask)])
+def test_left_out_joints_pull_on_nothing(setup, backend, objective) -> None:
+    _, _, target, _ = setup
+    controls = _controls(target, [3, 30], [10, 30])
+    full = _guided(setup, controls, backend, objective)
+    kept = _guided(setup, _partial(controls), backend, objective)
+    moved = _guided(setup, _partial(controls, guessed=5.0), backend, objective)
+    torch.testing.assert_close(moved, kept, rtol=0, atol=0)  # the left-out targets are never read
+    assert (full - kept).abs().max() > 1e-3  # and the mask does change the descent
+
+
+@needs_rust_joint_mask
+@pytest.mark.parametrize("t", [500, 5])
+def test_the_fused_rust_loop_follows_the_torch_loop_with_a_partial_joint_mask(setup, t) -> None:
+    _, _, target, start = setup
+    controls = _partial(_controls(target, [3, 17, 30, 47], [10, 30]), guessed=float("nan"))
+    rust, torch_loop = (_guided(setup, controls, backend, t=t) for backend in ("rust", "torch"))
+    moved = (torch_loop - start).abs().max()
+    np.testing.assert_allclose(rust.numpy(), torch_loop.numpy(), atol=1e-4 * float(moved) + 1e-6)
+
+
+def test_the_retry_check_reads_only_the_kept_joints(setup) -> None:
+    mean, std, _, start = setup
+    own = torch.from_numpy(kinematics.recover_joints((start * std + mean).numpy()))  # every target met
+    met = _controls(own, [10], [30])
+    mo = MotionOptimization(GuidanceConfig(), _partial(met, guessed=50.0), mean, std, HUMANML3D)
+    assert float(mo.worst_miss(start)[0]) < 1e-4
+    off = _partial(met)
+    off.poses[0, 30, 4, 2] += 2.0  # a kept joint 2 m off, mean over the 5 kept joints: 0.4 m
+    mo = MotionOptimization(GuidanceConfig(), off, mean, std, HUMANML3D)
+    assert abs(float(mo.worst_miss(start)[0]) - 0.4) < 1e-3

@@ -7,7 +7,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from ikmo import kin
+from ikmo import kinematics
 from tests.kin_fixtures import random_motion
 
 SETTINGS = settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -22,8 +22,8 @@ def _rot_y(angle: float) -> np.ndarray:
 @given(seed=seeds, frames=st.integers(4, 80))
 def test_features_joints_features_round_trip(seed: int, frames: int) -> None:
     rng = np.random.default_rng(seed)
-    feats, normalised = kin.features_from_joints(random_motion(rng, frames), return_joints=True)
-    joints = kin.recover_joints(feats)
+    feats, normalised = kinematics.features_from_joints(random_motion(rng, frames), return_joints=True)
+    joints = kinematics.recover_joints(feats)
     # Recovery gives back exactly the joints the features encode ...
     np.testing.assert_allclose(joints, normalised[:-1], atol=2e-4)
     # ... and processing those again and recovering gives the same joints: they already are
@@ -31,10 +31,10 @@ def test_features_joints_features_round_trip(seed: int, frames: int) -> None:
     # themselves differ slightly: processing drops a frame, and the heading is smoothed over
     # +-80 frames, so the root-frame dims rotate a little; joint positions do not. And the
     # floor is found again over the remaining frames, a uniform vertical shift.)
-    again = kin.features_from_joints(joints)
+    again = kinematics.features_from_joints(joints)
     floor = joints[:, :, 1].min()
     expect = joints[:-1] - np.array([0.0, floor, 0.0], np.float32)
-    np.testing.assert_allclose(kin.recover_joints(again), expect, atol=2e-4)
+    np.testing.assert_allclose(kinematics.recover_joints(again), expect, atol=2e-4)
     np.testing.assert_allclose(again[:, 3], feats[:-1, 3] - floor, atol=1e-4)  # root height
     np.testing.assert_array_equal(again[:, 259:], feats[:-1, 259:])  # foot contacts
 
@@ -42,10 +42,10 @@ def test_features_joints_features_round_trip(seed: int, frames: int) -> None:
 def test_real_motion_round_trip(shared) -> None:
     joints = np.load(shared / "reference/humanml3d/new_joints/012314.npy")
     feats = np.load(shared / "reference/humanml3d/new_joint_vecs/012314.npy")
-    again = kin.features_from_joints(joints)
+    again = kinematics.features_from_joints(joints)
     # The original pipeline's own gap on this motion is about 0.013 (computed from AMASS joints).
     assert np.abs(again - feats[:-1]).max() < 0.02
-    np.testing.assert_allclose(kin.recover_joints(again), joints[:-1], atol=2e-3)
+    np.testing.assert_allclose(kinematics.recover_joints(again), joints[:-1], atol=2e-3)
 
 
 @SETTINGS
@@ -53,7 +53,7 @@ def test_real_motion_round_trip(shared) -> None:
 def test_processing_is_invariant_to_where_and_which_way_the_motion_starts(seed, angle, dx, dz) -> None:
     joints = random_motion(np.random.default_rng(seed), 30)
     moved = joints @ _rot_y(angle).T + np.array([dx, 0.0, dz], np.float32)
-    np.testing.assert_allclose(kin.features_from_joints(moved), kin.features_from_joints(joints), atol=2e-3)
+    np.testing.assert_allclose(kinematics.features_from_joints(moved), kinematics.features_from_joints(joints), atol=2e-3)
 
 
 @SETTINGS
@@ -66,10 +66,10 @@ def test_align_is_equivariant(seed, angle, dx, dy, dz) -> None:
     pose_mask = rng.random(12) < 0.7
     traj_mask = rng.random(12) < 0.5
     r, t = _rot_y(angle), np.array([dx, dy, dz], np.float32)
-    base = kin.align_pose(gen, pose, pose_mask, traj, traj_mask)
+    base = kinematics.align_pose(gen, pose, pose_mask, traj, traj_mask)
     # The pose may sit anywhere: Align must not care where it started.
     shifted_pose = pose @ r.T + np.array([7.0, 0.0, -3.0], np.float32)
-    moved = kin.align_pose(gen @ r.T + t, shifted_pose, pose_mask, traj @ r.T + t, traj_mask)
+    moved = kinematics.align_pose(gen @ r.T + t, shifted_pose, pose_mask, traj @ r.T + t, traj_mask)
     expect = base @ r.T + t
     # Off-trajectory frames keep the pose's own height, so vertical shifts apply only with a trajectory point.
     expect[~traj_mask] -= np.array([0, dy, 0], np.float32)
@@ -87,12 +87,12 @@ def test_control_errors_and_pose_dist_are_invariant(seed, angle, dx, dy, dz) -> 
     pose_mask = rng.random(joints.shape[:2]) < 0.3
     pose_mask[:, 0] = True
     r, t = _rot_y(angle), np.array([dx, dy, dz], np.float32)
-    base = kin.control_errors(joints, hint, mask)
-    moved = kin.control_errors(joints @ r.T + t, hint @ r.T + t, mask)
+    base = kinematics.control_errors(joints, hint, mask)
+    moved = kinematics.control_errors(joints @ r.T + t, hint @ r.T + t, mask)
     np.testing.assert_allclose(moved[:, 4], base[:, 4], atol=1e-5)
     assert np.all(moved[:, :2] == base[:, :2]) or np.abs(moved - base).max() < 1e-3
-    d = kin.pose_dist(joints, hint, pose_mask)
-    d_moved = kin.pose_dist(joints @ r.T + t, hint @ r.T - t, pose_mask)
+    d = kinematics.pose_dist(joints, hint, pose_mask)
+    d_moved = kinematics.pose_dist(joints @ r.T + t, hint @ r.T - t, pose_mask)
     np.testing.assert_allclose(d_moved, d, atol=1e-5)
 
 
@@ -103,7 +103,7 @@ def test_skating_is_invariant_to_turning_and_moving_on_the_ground(seed, angle, d
     joints = np.stack([random_motion(rng, 60, walk=4.0) for _ in range(2)])
     joints[..., 1] -= joints[..., 1].min() - 0.01  # feet near the floor so skating can occur
     moved = joints @ _rot_y(angle).T + np.array([dx, 0.0, dz], np.float32)
-    np.testing.assert_allclose(kin.skating_ratio(moved), kin.skating_ratio(joints), atol=1.0 / 59 + 1e-9)
+    np.testing.assert_allclose(kinematics.skating_ratio(moved), kinematics.skating_ratio(joints), atol=1.0 / 59 + 1e-9)
 
 
 def test_a_turn_through_180_degrees_recovers() -> None:
@@ -115,5 +115,5 @@ def test_a_turn_through_180_degrees_recovers() -> None:
         angles = np.linspace(0.8 * np.pi, 1.2 * np.pi, 60)
         spun = np.stack([j @ _rot_y(a).T for j, a in zip(joints - joints[:, :1] * [1, 0, 1], angles, strict=True)])
         spun += joints[:, :1] * [1, 0, 1]
-        feats, normalised = kin.features_from_joints(spun.astype(np.float32), return_joints=True)
-        np.testing.assert_allclose(kin.recover_joints(feats), normalised[:-1], atol=2e-4)
+        feats, normalised = kinematics.features_from_joints(spun.astype(np.float32), return_joints=True)
+        np.testing.assert_allclose(kinematics.recover_joints(feats), normalised[:-1], atol=2e-4)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ikmo import kin
+from ikmo import kinematics
 from ikmo.postprocess import contact_segments, fix_foot_skating, two_bone_ik
 from tests.kin_fixtures import random_motion
 
@@ -36,7 +36,7 @@ def test_a_sliding_planted_foot_is_pinned() -> None:
     assert drift.max() < np.linalg.norm(np.diff(joints[planted][:, 7, [0, 2]], axis=0), axis=-1).max()
     for a, b in ((1, 4), (4, 7)):
         np.testing.assert_allclose(np.linalg.norm(fixed[:, a] - fixed[:, b], axis=-1), np.linalg.norm(joints[:, a] - joints[:, b], axis=-1), atol=1e-5)
-    assert kin.skating_ratio(fixed) <= kin.skating_ratio(joints)
+    assert kinematics.skating_ratio(fixed) <= kinematics.skating_ratio(joints)
 
 
 def test_a_foot_left_behind_by_the_pelvis_is_not_lifted() -> None:

@@ -1,10 +1,10 @@
-"""``ikmo kin``: inspect the kinematics core (skeletons, backend, a round-trip demo)."""
+"""``ikmo kin``: inspect the kinematics core (backend, thread count, skeleton tables)."""
 
 from __future__ import annotations
 
 import typer
 
-kin_app = typer.Typer(help="Kinematics core: skeleton tables and a round-trip check.", no_args_is_help=True)
+kin_app = typer.Typer(help="Kinematics core: backend and skeleton tables.", no_args_is_help=True)
 
 
 @kin_app.command("info")
@@ -13,11 +13,12 @@ def info() -> None:
     from rich.console import Console
     from rich.table import Table
 
-    from ikmo import _kin, kin
+    from ikmo import kinematics
     from ikmo.skeleton import HUMANML3D, KIT
 
     console = Console()
-    console.print(f"backend: [bold]{kin.backend()}[/] ({_kin.num_threads()} threads)")
+    threads = f"{kinematics.num_threads()} threads" if kinematics.backend() == "rust" else "no Rust extension"
+    console.print(f"backend: [bold]{kinematics.backend()}[/] ({threads})")
     for skel in (HUMANML3D, KIT):
         table = Table(title=repr(skel))
         table.add_column("joint")

@@ -96,10 +96,10 @@ class Skeleton:
 @cache
 def get_skeleton(name: str) -> Skeleton:
     """The skeleton called ``name`` (``"humanml3d"`` or ``"kit"``)."""
-    from ikmo import _kin
+    from ikmo.kinematics import _rust
 
     try:
-        t = _kin.skeleton_table(name)
+        t = _rust.skeleton_table(name)
     except ValueError as e:
         raise ShapeError(str(e)) from None
     return Skeleton(

@@ -6,7 +6,7 @@ numpy: every bone keeps its source direction and takes the target skeleton's len
 (``uniform_skeleton``'s inverse-then-forward kinematics does exactly that), the root path is
 scaled by the leg-length ratio, the lowest joint of the clip stands on y = 0, the first
 frame's pelvis sits over the origin, and the first frame faces +Z. Decoding the features
-(:func:`ikmo.kin.recover_joints`) must land within a tolerance of these on every frame.
+(:func:`ikmo.kinematics.recover_joints`) must land within a tolerance of these on every frame.
 
 Two shape measures that need no normalisation complement it: the angle between each bone's
 direction in the decoded and the source joints, and how much the pose changes because bone
@@ -110,7 +110,7 @@ def audit_clip(
 ) -> ClipAudit:
     """Decode ``features [T-1, 263]`` (or take ``decoded``) and compare with the source clip ``[T, 22, 3]``."""
     if decoded is None:
-        from ikmo.kin import recover_joints
+        from ikmo.kinematics import recover_joints
 
         decoded = recover_joints(features)
     decoded = np.asarray(decoded, dtype=np.float64)

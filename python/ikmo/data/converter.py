@@ -3,7 +3,7 @@
 Per source file: read (BVH, ASF/AMC, or ``.npy`` joints ``[T, 22, 3]`` in HumanML3D order),
 retarget to the 22 joints in metres, Y up, 20 fps (:mod:`ikmo.data.retarget`), cut long takes
 into windows of at most 196 feature frames with overlap, optionally add the mirrored copy,
-encode each window with :func:`ikmo.kin.features_from_joints` (HumanML3D ``process_file``),
+encode each window with :func:`ikmo.kinematics.features_from_joints` (HumanML3D ``process_file``),
 decode it again and audit it against the independently normalised source joints
 (:mod:`ikmo.data.checks`), and write the clip's files atomically. A marker per finished
 source lets a re-run skip it. After all files: ``Mean.npy``/``Std.npy`` (HumanML3D's grouped
@@ -290,7 +290,7 @@ def _write_clip(out: Path, clip_id: str, feats: np.ndarray, decoded: np.ndarray 
 
 def _encode(batch: list[np.ndarray]) -> list[np.ndarray | IkmoError]:
     """Features of each joint window; windows of one length go to the Rust core together."""
-    from ikmo import kin
+    from ikmo import kinematics
 
     out: list[np.ndarray | IkmoError] = [None] * len(batch)  # type: ignore[list-item]
     by_len: dict[int, list[int]] = {}
@@ -298,13 +298,13 @@ def _encode(batch: list[np.ndarray]) -> list[np.ndarray | IkmoError]:
         by_len.setdefault(len(j), []).append(i)
     for idx in by_len.values():
         try:
-            feats = kin.features_from_joints(np.stack([batch[i] for i in idx]))
+            feats = kinematics.features_from_joints(np.stack([batch[i] for i in idx]))
             for k, i in enumerate(idx):
                 out[i] = feats[k]
         except IkmoError:
             for i in idx:
                 try:
-                    out[i] = kin.features_from_joints(batch[i])
+                    out[i] = kinematics.features_from_joints(batch[i])
                 except IkmoError as e:
                     out[i] = e
     return out
@@ -312,7 +312,7 @@ def _encode(batch: list[np.ndarray]) -> list[np.ndarray | IkmoError]:
 
 def convert_one(src: _Source, cfg: ConvertConfig, joint_map: JointMap | None, out: Path) -> FileRecord:
     """Convert one source file into ``out`` (clip files only; splits and stats come later)."""
-    from ikmo import kin
+    from ikmo import kinematics
     from ikmo.data.checks import audit_clip
     from ikmo.data.texts import swap_left_right
     from ikmo.skeleton import HUMANML3D
@@ -354,7 +354,7 @@ def convert_one(src: _Source, cfg: ConvertConfig, joint_map: JointMap | None, ou
         if isinstance(feats, Exception):
             failures.append(f"{clip_id}: {feats}")
             continue
-        decoded = np.asarray(kin.recover_joints(feats))
+        decoded = np.asarray(kinematics.recover_joints(feats))
         audit = audit_clip(joints, feats, HUMANML3D.target_offsets, decoded=decoded)
         if not audit.max_joint_error_m <= cfg.tolerance_m:
             failures.append(f"{clip_id}: decoded joints are {audit.max_joint_error_m * 100:.2f} cm from the source")

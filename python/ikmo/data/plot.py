@@ -92,7 +92,7 @@ def plot_joints(
 
 def plot_clip(root: str | os.PathLike[str], clip_id: str, path: str | os.PathLike[str]) -> Path:
     """Decode a converted clip's features (``new_joint_vecs/<id>.npy``) and draw them."""
-    from ikmo import kin
+    from ikmo import kinematics
     from ikmo.data import layout
     from ikmo.data.texts import read_captions
 
@@ -102,4 +102,4 @@ def plot_clip(root: str | os.PathLike[str], clip_id: str, path: str | os.PathLik
     tpath = folder / layout.TEXT_DIR / f"{clip_id}.txt"
     if tpath.is_file():
         caption = read_captions(tpath)[0].text
-    return plot_joints(np.asarray(kin.recover_joints(feats)), path, title=f"{clip_id}: {caption}")
+    return plot_joints(np.asarray(kinematics.recover_joints(feats)), path, title=f"{clip_id}: {caption}")

@@ -58,16 +58,15 @@ class GuidanceConfig:
     # refinement (a pelvis off its trajectory point, or a keyframe's mean joint error) run it
     # again, up to ``retry_rounds`` times. The descent is slow, not stuck, where early frames
     # are far off: one held-out motion of the 1000-step chain kept a 2.1 m miss after 5 000
-    # iterations and met it after 20 000.
-    retry_rounds: int = 3
-    retry_distance: float = 0.2
-    scale_with_stride: bool = True
+    # iterations and met it after 20 000. The README's circle with a real keyframe at frame 60
+    # (seed 0) kept 2.45 m after the refinement, 0.56 m after 3 rounds and 0.30 m after 6 (each
+    # ≈ 0.25 s); the finishing stage puts the pelvis on the rest (``ikmo.finish.pin_pelvis``).
+    retry_rounds: int = 6
+    retry_distance: float = 0.05
     # The step's σ² is the posterior variance of a reverse step spanning at least this many
     # original steps (DiffusionScheduler.guidance_variance): the same strength for 100 and 1000
     # sampler steps, where the full chain's tiny per-step variances guided its noisy start weakly.
     variance_stride: int = 10
-    anneal_late: bool = True  # late block and refinement: shrink the step linearly to zero so the iterates settle
-    density_scaled: bool = True  # every control pulls as hard however many there are (see density_scale)
     # Extra factor on the root's rotational velocity: its steps turn every later frame, so full
     # steps overshoot. 0.1 kept the body from turning along a curved path: on the README's circle
     # it faced 55° off the direction of travel on average (crab-walking), at 0.5 18°.
@@ -95,8 +94,10 @@ class GuidanceConfig:
 
 
 #: Feature dims ``0:3`` of both layouts: the root's rotational and linear (x/z) velocity;
-#: dim 3 is the root height, then the joint positions.
+#: dim 3 is the root height, then the joint positions (``Skeleton.slices``; the Rust loop's
+#: ``ROOT_VELOCITY_DIMS``).
 ROOT_VELOCITY_DIMS = 3
+ROOT_HEIGHT_DIM = ROOT_VELOCITY_DIMS
 
 
 class MotionOptimization:
@@ -116,6 +117,9 @@ class MotionOptimization:
         self.std = std.float()
         self.skeleton = skeleton
         self.last_losses: tuple[torch.Tensor, torch.Tensor] | None = None
+        # Per-joint keyframes: None when every joint of every keyframe counts, so both backends
+        # keep their plain (faster, bit-identical) all-joints path.
+        self.joint_mask = None if bool(controls.joint_mask.all()) else controls.joint_mask
         if cfg.objective == "joints":
             hint, mask = joint_targets(controls)
             self._hint, self._mask = hint, mask
@@ -138,22 +142,18 @@ class MotionOptimization:
             root = n_traj / after.clamp(min=1)  # [B, T]
             n_pose = c.pose_mask.float().sum(dim=1, keepdim=True).clamp(min=1)  # [B, 1]
             scale = n_pose[..., None].expand(-1, tm.shape[1], feature_dim).clone()
-            scale[..., :3] = root[..., None]  # rotation and linear velocities accumulate
-            scale[..., 3] = n_traj  # the root height acts on its own frame only
+            scale[..., :ROOT_VELOCITY_DIMS] = root[..., None]  # rotation and linear velocities accumulate
+            scale[..., ROOT_HEIGHT_DIM] = n_traj  # the root height acts on its own frame only
             self._density = scale
         return self._density
 
     def preconditioner(self, feature_dim: int) -> torch.Tensor | None:
-        """The diagonal ``[B, T, D]`` the gradient is multiplied by: :meth:`density_scale`
-        (if on), with the root's rotational velocity damped by ``rotation_scale`` (a turn
-        early in the motion swings every later frame, so full steps there overshoot); None
-        when it is all ones."""
+        """The diagonal ``[B, T, D]`` the gradient is multiplied by: :meth:`density_scale`,
+        with the root's rotational velocity damped by ``rotation_scale`` (a turn early in the
+        motion swings every later frame, so full steps there overshoot); None when it is all
+        ones."""
         if not hasattr(self, "_precondition"):
-            c = self.controls
-            if self.cfg.density_scaled:
-                p = self.density_scale(feature_dim).clone()
-            else:
-                p = torch.ones(c.traj_mask.shape[0], c.traj_mask.shape[1], feature_dim)
+            p = self.density_scale(feature_dim).clone()
             p[..., 0] *= self.cfg.rotation_scale
             self._precondition = None if bool(torch.all(p == 1)) else p
         return self._precondition
@@ -162,27 +162,21 @@ class MotionOptimization:
         """Inner iterations of the reverse step from ``t`` to ``t_next`` (the next timestep
         on the sampler's schedule, -1 after the last; default ``t - 1``, the full chain).
         The last step (``t = 0``) is the refinement after the last denoiser call:
-        ``final_iters``. With ``scale_with_stride`` any other step runs ``early_iters`` for
-        every original step ≥ ``late_t`` it stands for (``t_next+1 .. t``), and the step that
-        lands on t = 0 adds the whole late block, ``late_iters`` for each original
-        t < ``late_t``: every sampler gets the same iterations in the same places."""
+        ``final_iters``. Any other step runs ``early_iters`` for every original step ≥
+        ``late_t`` it stands for (``t_next+1 .. t``), and the step that lands on t = 0 adds the
+        whole late block, ``late_iters`` for each original t < ``late_t``: every sampler gets
+        the same iterations in the same places."""
         cfg = self.cfg
         if t == 0:
             return cfg.final_iters
-        if not cfg.scale_with_stride:
-            return cfg.late_iters if t < cfg.late_t else cfg.early_iters
         lo = max(t if t_next is None else t_next + 1, 1)  # the original steps lo..t
         late = max(cfg.late_t - 1, 0)  # the original steps 1..late are the late block
         early = max(0, t - max(lo, late + 1) + 1)
         return early * cfg.early_iters + (late * cfg.late_iters if lo == 1 else 0)
 
     def annealed(self, t: int, t_next: int | None = None) -> bool:
-        """Whether the step's size shrinks to zero over its iterations: the steps that hold the
-        late block or the refinement (see :meth:`iterations`)."""
-        if not self.cfg.anneal_late:
-            return False
-        if not self.cfg.scale_with_stride:
-            return t < self.cfg.late_t
+        """Whether the step's size shrinks linearly to zero over its iterations, so the iterates
+        settle: the steps that hold the late block or the refinement (see :meth:`iterations`)."""
         return t == 0 or (t - 1 if t_next is None else t_next) <= 0
 
     def gradient(self, x: torch.Tensor) -> torch.Tensor:
@@ -190,8 +184,9 @@ class MotionOptimization:
         c = self.controls
         if self.cfg.objective == "ikmo":
             res = kinematics.guidance_grad(
-                x, self.mean, self.std, c.traj, c.traj_mask, c.poses, c.pose_mask, self.skeleton, backend=self.cfg.backend
-            )
+                x, self.mean, self.std, c.traj, c.traj_mask, c.poses, c.pose_mask, self.skeleton, backend=self.cfg.backend,
+                joint_mask=self.joint_mask,
+            )  # fmt: skip
             self.last_losses = (res.l_traj, res.l_pose)
             p = self.preconditioner(x.shape[-1])
             return res.grad if p is None else res.grad * p.to(res.grad.device, res.grad.dtype)
@@ -202,16 +197,12 @@ class MotionOptimization:
     def _use_rust(self, x: torch.Tensor) -> bool:
         if self.cfg.backend == "torch":
             return False
-        from ikmo.kin import backend
-
-        return x.device.type == "cpu" and backend() == "rust"
+        return x.device.type == "cpu" and kinematics.backend() == "rust"
 
     def _rust_loop(self, mu: torch.Tensor, step: torch.Tensor, iters: int, anneal: bool = False) -> torch.Tensor:
         """The whole inner loop in one Rust call (``ikmo_kin::descend``): controls converted
         once, each sequence optimised on its own thread in cache, only the position dims
         touched (thousands of iterations per sample)."""
-        from ikmo import _kin
-
         if not hasattr(self, "_np"):
             c = self.controls
             self._np = {
@@ -221,6 +212,7 @@ class MotionOptimization:
                 "traj_mask": c.traj_mask.cpu().numpy().astype(bool),
                 "poses": np.ascontiguousarray(c.poses.cpu().numpy(), dtype=np.float32),
                 "pose_mask": c.pose_mask.cpu().numpy().astype(bool),
+                "joint_mask": None if self.joint_mask is None else self.joint_mask.cpu().numpy().astype(bool),
                 "precondition": None,
             }
             if self.cfg.objective == "joints":
@@ -235,12 +227,13 @@ class MotionOptimization:
         k = np.ascontiguousarray(step.reshape(-1).cpu().numpy(), dtype=np.float32)
         name = self.skeleton.name
         if self.cfg.objective == "ikmo":
-            l_traj, l_pose = _kin.guidance_descend(
-                x, a["mean"], a["std"], a["traj"], a["traj_mask"], a["poses"], a["pose_mask"], name, k, a["precondition"], iters, anneal, self.cfg.smooth_frames
-            )
+            l_traj, l_pose = kinematics.guidance_descend(
+                x, a["mean"], a["std"], a["traj"], a["traj_mask"], a["poses"], a["pose_mask"], name, k, a["precondition"], iters, anneal,
+                self.cfg.smooth_frames, joint_mask=a["joint_mask"],
+            )  # fmt: skip
         else:
             # OmniControl's per-sequence scale multiplies the gradient, so it folds into the step.
-            l_traj = _kin.joint_descend(x, a["mean"], a["std"], a["hint"], a["mask"], name, k * a["scale"], iters, anneal, self.cfg.smooth_frames)
+            l_traj = kinematics.joint_descend(x, a["mean"], a["std"], a["hint"], a["mask"], name, k * a["scale"], iters, anneal, self.cfg.smooth_frames)
             l_pose = np.zeros_like(l_traj)
         if iters > 0:
             self.last_losses = (torch.from_numpy(l_traj), torch.from_numpy(l_pose))
@@ -257,7 +250,7 @@ class MotionOptimization:
         # fixed step keeps circling it; annealing the late block's step size lets it settle.
         anneal = self.annealed(t, t_next)
         x = self._descend(mu, step, iters, anneal)
-        if t == 0 and self.cfg.objective == "ikmo":
+        if t == 0:
             x = self._retry_misses(x, step, iters, anneal)
         return x
 
@@ -272,10 +265,18 @@ class MotionOptimization:
 
     def worst_miss(self, x: torch.Tensor) -> torch.Tensor:
         """``[B]`` metres: the largest distance of a controlled pelvis from its trajectory point
-        or of a keyframe's joints (mean, after Align) from the pose; 0 without controls."""
+        or of a keyframe's joints (mean over the joints it keeps, after Align) from the pose; 0
+        without controls."""
         c = self.controls
         joints = kinematics.recover_from_ric(x.float() * self.std.to(x.device) + self.mean.to(x.device), self.skeleton)
-        traj_err, pose_err = kinematics.control_distances(joints, c.traj, c.traj_mask, c.poses, c.pose_mask, self.skeleton)
+        if self.cfg.objective == "joints":  # OmniControl's global targets: the worst mean joint distance of a frame
+            mask = self._mask.to(joints.device)
+            dist = (joints - self._hint.to(joints.device)).norm(dim=-1) * mask
+            per_frame = dist.sum(dim=-1) / mask.sum(dim=-1).clamp(min=1)
+            return (per_frame / self.skeleton.units_per_metre).amax(dim=-1)
+        traj_err, pose_err = kinematics.control_distances(
+            joints, c.traj, c.traj_mask, c.poses, c.pose_mask, self.skeleton, self.joint_mask
+        )
         return torch.maximum((traj_err * c.traj_mask).amax(dim=-1), (pose_err * c.pose_mask).amax(dim=-1))
 
     def _retry_misses(self, x: torch.Tensor, step: torch.Tensor, iters: int, anneal: bool) -> torch.Tensor:
@@ -288,9 +289,8 @@ class MotionOptimization:
                 break
             rows = missing.tolist()
             c = self.controls
-            sub = MotionOptimization(
-                self.cfg, Controls(c.traj[rows], c.traj_mask[rows], c.poses[rows], c.pose_mask[rows]), self.mean, self.std, self.skeleton
-            )
+            sub_controls = Controls(c.traj[rows], c.traj_mask[rows], c.poses[rows], c.pose_mask[rows], c.joint_mask[rows])
+            sub = MotionOptimization(self.cfg, sub_controls, self.mean, self.std, self.skeleton)
             x = x.clone()
             x[missing] = sub._descend(x[missing], step[missing], iters, anneal)
         return x
@@ -317,12 +317,13 @@ class MotionOptimization:
             else:
                 controlled, keyframes = self.controls.traj_mask | self.controls.pose_mask, self.controls.pose_mask
             radius = math.ceil(3 * sigma)
-            self._smooth = tuple(_nearest_sources(m.to(update.device), radius, sigma) for m in (controlled, keyframes))
-        vel, height, local = update[..., :ROOT_VELOCITY_DIMS], update[..., 3:4], update[..., 4:]
-        return torch.cat([vel, _interpolated(height, *self._smooth[0]), _interpolated(local, *self._smooth[1])], dim=-1)
+            self._smooth = tuple(nearest_sources(m.to(update.device), radius, sigma) for m in (controlled, keyframes))
+        vel, height = update[..., :ROOT_VELOCITY_DIMS], update[..., ROOT_HEIGHT_DIM : ROOT_HEIGHT_DIM + 1]
+        local = update[..., ROOT_HEIGHT_DIM + 1 :]
+        return torch.cat([vel, interpolate_sources(height, *self._smooth[0]), interpolate_sources(local, *self._smooth[1])], dim=-1)
 
 
-def _nearest_sources(marked: torch.Tensor, radius: int, sigma: float) -> tuple[torch.Tensor, ...]:
+def nearest_sources(marked: torch.Tensor, radius: int, sigma: float) -> tuple[torch.Tensor, ...]:
     """For ``marked [B, T]``: per frame the two source frames and weights of
     :meth:`MotionOptimization.smoothed` (``[B, T, 1]`` each; a marked frame is its own source)."""
     b, t = marked.shape
@@ -344,7 +345,7 @@ def _nearest_sources(marked: torch.Tensor, radius: int, sigma: float) -> tuple[t
     return ia[..., None], wa[..., None], ib[..., None], wb[..., None]
 
 
-def _interpolated(u: torch.Tensor, ia: torch.Tensor, wa: torch.Tensor, ib: torch.Tensor, wb: torch.Tensor) -> torch.Tensor:
+def interpolate_sources(u: torch.Tensor, ia: torch.Tensor, wa: torch.Tensor, ib: torch.Tensor, wb: torch.Tensor) -> torch.Tensor:
     """``wa·u[ia] + wb·u[ib]`` along time for ``u [B, T, D]``."""
     d = u.shape[-1]
     ua = torch.gather(u, 1, ia.expand(-1, -1, d))
@@ -354,10 +355,14 @@ def _interpolated(u: torch.Tensor, ia: torch.Tensor, wa: torch.Tensor, ib: torch
 
 def joint_targets(controls: Controls) -> tuple[torch.Tensor, torch.Tensor]:
     """Global per-joint targets for the single-mechanism baseline: the pelvis on trajectory
-    frames, every joint on keyframes (the keyframe pose taken as global)."""
-    j = controls.poses.shape[2]
-    hint = controls.poses.clone()
-    mask = controls.pose_mask[..., None].expand(-1, -1, j).clone()
+    frames, the kept joints (``joint_mask``) on keyframes. OmniControl takes a keyframe pose as
+    global; where its frame also has a trajectory point the pose is first moved onto it, as
+    Align would (a pose from a spec or an image stands anywhere; a real motion's pose is there
+    already, so the paper's protocol is unchanged)."""
+    on_traj = (controls.traj_mask & controls.pose_mask)[..., None, None]
+    placed = controls.poses + (controls.traj - controls.poses[:, :, 0])[:, :, None]
+    hint = torch.where(on_traj, placed, controls.poses)
+    mask = controls.pose_targets.clone()
     hint[:, :, 0] = torch.where(controls.traj_mask[..., None], controls.traj, hint[:, :, 0])
     mask[:, :, 0] |= controls.traj_mask
     return hint, mask

@@ -102,15 +102,21 @@ class DiffusionScheduler:
         x_t: torch.Tensor,
         *,
         generator: torch.Generator | None = None,
+        noise=None,
         mean_hook=None,
     ) -> SchedulerOutput:
         """One reverse step. ``mean_hook(mean, variance) -> mean`` may adjust the posterior
-        mean before noise is added (that is where Motion Optimization acts)."""
+        mean before noise is added (that is where Motion Optimization acts). ``noise()``, when
+        given, draws the step's noise (shaped like ``x_t``) instead of ``generator``, so a
+        caller can give every sample its own generator; it is called only when noise is added."""
         mean, var = self.posterior(pred_x0, t, x_t)
         if mean_hook is not None:
             mean = mean_hook(mean, var)
         if float(var[0]) > 0:
-            noise = torch.randn(x_t.shape, generator=generator, device=x_t.device, dtype=x_t.dtype)
+            if noise is not None:
+                noise = noise().to(device=x_t.device, dtype=x_t.dtype)
+            else:
+                noise = torch.randn(x_t.shape, generator=generator, device=x_t.device, dtype=x_t.dtype)
             prev = mean + var.sqrt().view(-1, *([1] * (x_t.ndim - 1))) * noise
         else:
             prev = mean

@@ -20,7 +20,7 @@ import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel
 from tqdm.auto import tqdm
 
-from ikmo import kin
+from ikmo import kinematics
 from ikmo.control import encoder_inputs, sample_training_controls
 from ikmo.data.dataset import MotionDataset
 from ikmo.diffusion import NoiseSchedule
@@ -205,7 +205,7 @@ def train(cfg: TrainConfig, *, progress: bool = True) -> RunResult:
                 pred = wrapped(x_t, t, text, mask_d, text_keep=keep)
             else:
                 raw = (batch["motion"] * torch.from_numpy(ds.std) + torch.from_numpy(ds.mean)).numpy()
-                joints = torch.from_numpy(kin.recover_joints(raw, n_joints=skel.n_joints))
+                joints = torch.from_numpy(kinematics.recover_joints(raw, n_joints=skel.n_joints))
                 controls = sample_training_controls(joints, batch["length"], control_cfg, gen)
                 inputs = {k: v.to(device) for k, v in encoder_inputs(controls, skel, control_cfg).items()}
                 residuals = wrapped(x_t, t, text, mask_d, inputs, text_keep=keep)
