@@ -20,7 +20,7 @@ import pytest
 from ikmo.agents.keyframes import parse_keyframe_arg
 from ikmo.agents.llm import LLMConfig, LLMOutputError, OpenAIPlanner, extract_json, llm_schema, repair_draft
 from ikmo.agents.planner import PlanDraft, PlanInputs
-from ikmo.agents.spec import MotionSpec
+from ikmo.spec import MotionSpec
 
 
 def test_extract_and_repair_without_a_server() -> None:

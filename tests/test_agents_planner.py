@@ -15,9 +15,9 @@ from ikmo.agents.dialogue import Dialogue
 from ikmo.agents.geometry import facing_yaw
 from ikmo.agents.keyframes import parse_keyframe_arg
 from ikmo.agents.planner import PlanInputs, make_prompt, parse_request, plan
-from ikmo.agents.spec import MotionSpec
 from ikmo.cli import app
 from ikmo.errors import SpecError
+from ikmo.spec import MotionSpec
 
 
 @pytest.mark.parametrize(

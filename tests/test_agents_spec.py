@@ -11,8 +11,9 @@ import pytest
 
 from ikmo.agents.geometry import neutral_pose
 from ikmo.agents.poses import library_pose
-from ikmo.agents.spec import MotionSpec
 from ikmo.errors import MissingResourceError, SpecError
+from ikmo.skeleton import HUMANML3D
+from ikmo.spec import MotionSpec
 
 
 def _spec(**kw: object) -> dict:
@@ -47,15 +48,29 @@ def test_schema_rejects_what_validation_rejects_structurally() -> None:
 def test_to_controls_shapes_and_values() -> None:
     spec = MotionSpec.from_data(_spec())
     c = spec.to_controls()
-    assert c.traj.shape == (196, 3) and c.traj.dtype == np.float32
-    assert c.traj_mask.shape == (196,) and c.traj_mask.dtype == bool and c.traj_mask.all()
-    assert c.poses.shape == (196, 22, 3) and c.poses.dtype == np.float32
-    assert c.pose_mask.sum() == 1 and c.pose_mask[40]
-    np.testing.assert_allclose(c.poses[40], neutral_pose(), atol=1e-6)
-    assert c.pose_joint_mask[40].all() and not c.pose_joint_mask[39].any()
+    assert c.batch == 1 and c.frames == 196
+    traj, traj_mask, poses, pose_mask = (x[0].numpy() for x in (c.traj, c.traj_mask, c.poses, c.pose_mask))
+    assert traj.shape == (196, 3) and traj.dtype == np.float32
+    assert traj_mask.shape == (196,) and traj_mask.dtype == bool and traj_mask.all()
+    assert poses.shape == (196, 22, 3) and poses.dtype == np.float32
+    assert pose_mask.sum() == 1 and pose_mask[40]
+    np.testing.assert_allclose(poses[40], neutral_pose(), atol=1e-6)
+    assert c.pose_targets[0, 40].all() and not c.pose_targets[0, 39].any()
     # The pelvis height follows the keyframe at its frame.
-    assert c.traj[40, 1] == pytest.approx(neutral_pose()[0, 1], abs=1e-4)
-    assert c.prompt == spec.prompt and c.length == 196
+    assert traj[40, 1] == pytest.approx(neutral_pose()[0, 1], abs=1e-4)
+
+
+def test_guessed_joints_are_not_targets() -> None:
+    kf = {"frame": 40, "pose": neutral_pose().tolist(), "guessed_joints": ["left_wrist", "right_ankle"]}
+    c = MotionSpec.from_data(_spec(keyframes=[kf])).to_controls()
+    names = list(HUMANML3D.joint_names)
+    left_out = {names.index("left_wrist"), names.index("right_ankle")}
+    assert [j for j in range(22) if not c.pose_targets[0, 40, j]] == sorted(left_out)
+    # An explicit joint_mask combines with the guesses; the pelvis is always a target.
+    kf["joint_mask"] = [j != names.index("head") and j != 0 for j in range(22)]
+    c = MotionSpec.from_data(_spec(keyframes=[kf])).to_controls()
+    assert not c.pose_targets[0, 40, names.index("head")] and c.pose_targets[0, 40, 0]
+    assert int((~c.pose_targets[0, 40]).sum()) == 3
 
 
 def test_dense_trajectory_with_gaps() -> None:
@@ -64,7 +79,7 @@ def test_dense_trajectory_with_gaps() -> None:
         pts[t] = [0.0, 0.95, t * 0.05]
     spec = MotionSpec.from_data(_spec(trajectory={"kind": "dense", "points": pts}, keyframes=[]))
     c = spec.to_controls()
-    assert c.traj_mask.sum() == 20 and c.traj[10, 2] == pytest.approx(0.5)
+    assert int(c.traj_mask.sum()) == 20 and float(c.traj[0, 10, 2]) == pytest.approx(0.5)
 
 
 @pytest.mark.parametrize(

@@ -57,8 +57,8 @@ def test_video_keyframes_follow_the_clip(clip: Path) -> None:
 def test_cli_video_keyframes(clip: Path, tmp_path: Path) -> None:
     from typer.testing import CliRunner
 
-    from ikmo.agents.spec import MotionSpec
     from ikmo.cli import app
+    from ikmo.spec import MotionSpec
 
     out = tmp_path / "spec.json"
     res = CliRunner().invoke(app, ["plan", "--text", "a person dances", "--video", str(clip), "--video-keyframes", "3", "-o", str(out)])

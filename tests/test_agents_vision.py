@@ -130,8 +130,8 @@ def test_keyframe_from_photo_end_to_end(tmp_path: Path, man_in_black: Image.Imag
     """The issue's acceptance command, through the CLI."""
     from typer.testing import CliRunner
 
-    from ikmo.agents.spec import MotionSpec
     from ikmo.cli import app
+    from ikmo.spec import MotionSpec
 
     photo = tmp_path / "photo.jpg"
     man_in_black.save(photo)
@@ -144,5 +144,5 @@ def test_keyframe_from_photo_end_to_end(tmp_path: Path, man_in_black: Image.Imag
     assert "hand in front of the chest" in (spec.keyframes[0].description or "")
     c = spec.to_controls()
     centre = np.array([2.0, 0.0])
-    assert np.abs(np.linalg.norm(c.traj[:, [0, 2]] - centre, axis=1) - 2).max() < 0.02
+    assert np.abs(np.linalg.norm(c.traj[0].numpy()[:, [0, 2]] - centre, axis=1) - 2).max() < 0.02
     assert (tmp_path / "p.png").stat().st_size > 10_000

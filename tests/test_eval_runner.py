@@ -19,7 +19,8 @@ from ikmo.eval.protocol import EvalProtocol, select_methods
 from ikmo.eval.runner import draw_sample, evaluate
 from tests.test_eval_fixtures import make_class_dataset, train_tiny_models
 
-FAST = {"scale_with_stride": False, "early_iters": 2, "late_iters": 20, "final_iters": 20}
+# A 2-step chain lands on t = 0 at once: its first step runs the late block (9 x 2), then the refinement.
+FAST = {"early_iters": 0, "late_iters": 2, "final_iters": 20}
 
 
 @pytest.fixture(autouse=True)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from ikmo import kin
+from ikmo import kinematics
 from ikmo.control import Controls
 from ikmo.data.dataset import MotionDataset
 from ikmo.model.checkpoint import Checkpoint
@@ -34,7 +34,7 @@ def test_a_kit_model_follows_millimetre_controls(kit_model) -> None:
     pipe = IKMoPipeline(Checkpoint.load(path))
     assert pipe.skeleton.name == "kit" and pipe.ckpt.model_cfg.feature_dim == 251
     ds = MotionDataset(data, "test", warn=False)
-    real = kin.recover_joints(ds.raw_motion(0)[:FRAMES], n_joints=21)  # [T, 21, 3] in mm
+    real = kinematics.recover_joints(ds.raw_motion(0)[:FRAMES], n_joints=21)  # [T, 21, 3] in mm
     traj_mask = np.zeros(FRAMES, bool)
     traj_mask[::4] = True
     pose_mask = np.zeros(FRAMES, bool)
@@ -48,9 +48,16 @@ def test_a_kit_model_follows_millimetre_controls(kit_model) -> None:
     pose = gen.joints[0, 25] - gen.joints[0, 25, :1]
     pose_err = np.linalg.norm(pose - (real[25] - real[25, :1]), axis=-1).mean()
     assert pose_err < 50.0, pose_err
-    # The same motion without Motion Optimization misses by far more (the controls did the work).
+    # The same sampler without Motion Optimization misses by far more (the controls did the
+    # work; compared before finishing, which puts any pelvis on its path).
     free = pipe.generate(["a person walks forward"], [FRAMES], controls,
                          GenerationOptions(steps=10, seed=0, progress=False, optimization=None))
-    free_err = np.linalg.norm(free.joints[0, traj_mask, 0] - real[traj_mask, 0], axis=-1).mean()
-    assert free_err > 3 * traj_err.mean()
+    raw_err = np.linalg.norm(gen.raw_joints[0, traj_mask, 0] - real[traj_mask, 0], axis=-1).mean()
+    free_err = np.linalg.norm(free.raw_joints[0, traj_mask, 0] - real[traj_mask, 0], axis=-1).mean()
+    assert raw_err < 30.0 and free_err > 3 * raw_err, (raw_err, free_err)
+    # Finishing kept the KIT skeleton rigid, in millimetres.
+    parents = np.asarray(pipe.skeleton.parents)
+    child = np.flatnonzero(parents >= 0)
+    bones = np.linalg.norm(gen.joints[0][:, child] - gen.joints[0][:, parents[child]], axis=-1)
+    assert ((bones.max(0) - bones.min(0)) / bones.mean(0)).max() < 0.01
     assert torch.isfinite(gen.normalized).all()

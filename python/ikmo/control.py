@@ -25,26 +25,39 @@ SPARSITY_LEVELS: tuple[str, ...] = ("1", "2", "5", "25%", "100%")
 @dataclass
 class Controls:
     """World-space controls of a batch: ``traj [B,T,3]``, ``traj_mask [B,T]``,
-    ``poses [B,T,J,3]``, ``pose_mask [B,T]`` (torch tensors)."""
+    ``poses [B,T,J,3]``, ``pose_mask [B,T]`` and ``joint_mask [B,T,J]`` (torch tensors).
+
+    ``joint_mask`` says which joints of a keyframe pose are targets: joints an image estimator
+    only guessed, or that the user left free, are False and pull on nothing (the pose loss
+    averages over the joints left in; the encoders see zeros there). It defaults to every
+    joint; it only matters on keyframe frames."""
 
     traj: torch.Tensor
     traj_mask: torch.Tensor
     poses: torch.Tensor
     pose_mask: torch.Tensor
+    joint_mask: torch.Tensor | None = None
 
     def __post_init__(self) -> None:
         b, t = self.traj_mask.shape
         j = self.poses.shape[2] if self.poses.ndim == 4 else -1
+        if self.joint_mask is None:
+            self.joint_mask = torch.ones(b, t, max(j, 0), dtype=torch.bool, device=self.poses.device)
         for name, arr, shape in (
             ("traj", self.traj, (b, t, 3)),
             ("pose_mask", self.pose_mask, (b, t)),
             ("poses", self.poses, (b, t, j, 3)),
+            ("joint_mask", self.joint_mask, (b, t, j)),
         ):
             if tuple(arr.shape) != shape:
                 raise ShapeError(f"controls.{name}: expected {list(shape)}, got {list(arr.shape)}")
         self.traj_mask = self.traj_mask.bool()
         self.pose_mask = self.pose_mask.bool()
-        for name, arr, mask in (("traj", self.traj, self.traj_mask), ("poses", self.poses, self.pose_mask)):
+        self.joint_mask = self.joint_mask.bool()
+        if bool((self.pose_mask & ~self.joint_mask[..., 0]).any()):
+            raise SpecError("controls.joint_mask: the pelvis of a keyframe cannot be left out (Align places the pose by it)")
+        seen = self.pose_mask[..., None] & self.joint_mask
+        for name, arr, mask in (("traj", self.traj, self.traj_mask), ("poses", self.poses, seen)):
             if not torch.isfinite(arr[mask]).all():
                 raise SpecError(f"controls.{name}: NaN or infinity at a controlled frame")
 
@@ -56,12 +69,20 @@ class Controls:
     def frames(self) -> int:
         return int(self.traj_mask.shape[1])
 
+    @property
+    def pose_targets(self) -> torch.Tensor:
+        """``[B, T, J]`` the joints that are keyframe targets: keyframe frames and joints in ``joint_mask``."""
+        return self.pose_mask[..., None] & self.joint_mask
+
+    def _arrays(self) -> tuple[torch.Tensor, ...]:
+        return (self.traj, self.traj_mask, self.poses, self.pose_mask, self.joint_mask)
+
     def to(self, device: torch.device | str) -> Controls:
-        return Controls(self.traj.to(device), self.traj_mask.to(device), self.poses.to(device), self.pose_mask.to(device))
+        return Controls(*(x.to(device) for x in self._arrays()))
 
     def repeat(self, n: int) -> Controls:
         """Each element repeated ``n`` times along the batch (for CFG or several seeds)."""
-        return Controls(*(x.repeat_interleave(n, dim=0) for x in (self.traj, self.traj_mask, self.poses, self.pose_mask)))
+        return Controls(*(x.repeat_interleave(n, dim=0) for x in self._arrays()))
 
     def without_traj(self) -> Controls:
         return replace(self, traj_mask=torch.zeros_like(self.traj_mask))
@@ -79,16 +100,19 @@ class Controls:
         )
 
     @classmethod
-    def from_numpy(cls, traj, traj_mask, poses, pose_mask) -> Controls:
-        """One sequence (``[T, ...]``) or a batch of numpy arrays."""
+    def from_numpy(cls, traj, traj_mask, poses, pose_mask, joint_mask=None) -> Controls:
+        """One sequence (``[T, ...]``) or a batch of numpy arrays; ``joint_mask`` optional."""
         arrays = [np.asarray(a) for a in (traj, traj_mask, poses, pose_mask)]
+        jm = None if joint_mask is None else np.asarray(joint_mask)
         if arrays[1].ndim == 1:
             arrays = [a[None] for a in arrays]
+            jm = None if jm is None else jm[None]
         return cls(
             torch.from_numpy(arrays[0].astype(np.float32)),
             torch.from_numpy(arrays[1].astype(bool)),
             torch.from_numpy(arrays[2].astype(np.float32)),
             torch.from_numpy(arrays[3].astype(bool)),
+            None if jm is None else torch.from_numpy(jm.astype(bool)),
         )
 
 
@@ -172,16 +196,17 @@ def encoder_inputs(controls: Controls, skeleton: Skeleton, cfg: ControlConfig) -
     scale = skeleton.units_per_metre * cfg.traj_scale
     tm = controls.traj_mask.to(controls.traj.dtype)[..., None]
     pm = controls.pose_mask.to(controls.poses.dtype)
+    targets = controls.pose_targets  # joints left out of a keyframe read as zeros
     if cfg.mode == "dual":
         traj = torch.cat([controls.traj / scale * tm, tm], dim=-1)
         local = (controls.poses - controls.poses[:, :, :1]) / skeleton.units_per_metre
-        pose = torch.cat([local.flatten(2) * pm[..., None], pm[..., None]], dim=-1)
+        local = local * targets[..., None].to(local.dtype)
+        pose = torch.cat([local.flatten(2), pm[..., None]], dim=-1)
         return {"traj_input": traj, "pose_input": pose}
-    # Single mechanism: global positions of the pelvis (trajectory frames) and of all joints
-    # (keyframes), each with a per-joint validity flag.
-    j = controls.poses.shape[2]
+    # Single mechanism: global positions of the pelvis (trajectory frames) and of the keyframe
+    # joints, each with a per-joint validity flag.
     hint = controls.poses.clone()
-    joint_mask = controls.pose_mask[..., None].expand(-1, -1, j).clone()
+    joint_mask = targets.clone()
     on_traj = controls.traj_mask
     hint[:, :, 0] = torch.where(on_traj[..., None], controls.traj, hint[:, :, 0])
     joint_mask[:, :, 0] |= on_traj

@@ -9,21 +9,17 @@ from __future__ import annotations
 
 import contextlib
 import tempfile
-import time
+import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import torch
 
-from ikmo import kin
-from ikmo.agents.spec import MotionSpec
-from ikmo.control import Controls
 from ikmo.diffusion import FootPlantConfig, GuidanceConfig
-from ikmo.model.checkpoint import Checkpoint
 from ikmo.motion_file import MotionFile
-from ikmo.pipeline import GenerationOptions, IKMoPipeline, default_checkpoint_path
-from ikmo.postprocess import fix_foot_skating
+from ikmo.pipeline import GenerationOptions, IKMoPipeline
+from ikmo.spec import MotionSpec
 from ikmo.utils.atomic import atomic_path
 
 
@@ -64,8 +60,7 @@ class GenerateResult:
 
 def load_pipeline(model: str | Path | None = None, variant: str | None = None, device: str = "cpu") -> IKMoPipeline:
     """The pipeline for ``model`` (default: the shipped checkpoint) and optional ``variant``."""
-    path = Path(model) if model is not None else default_checkpoint_path()
-    return IKMoPipeline(Checkpoint.load(path, variant=variant), device=device)
+    return IKMoPipeline.from_pretrained(model, variant=variant, device=device)
 
 
 def generate_motions(
@@ -74,54 +69,14 @@ def generate_motions(
     *,
     samples: int = 1,
     options: GenerationOptions | None = None,
-    foot_cleanup: bool = True,
+    foot_cleanup: bool | None = None,
 ) -> list[MotionFile]:
-    """``samples`` motions for ``spec`` (seeds ``options.seed + i``), with their controls.
-    ``foot_cleanup`` pins planted feet (:func:`ikmo.postprocess.fix_foot_skating`) in the
-    joints; the stored features stay the sampler's output (foot planting included, if on)."""
+    """Deprecated (0.2): :meth:`IKMoPipeline.generate_spec`, which this calls."""
+    warnings.warn("generate_motions is deprecated; use IKMoPipeline.generate_spec", DeprecationWarning, stacklevel=2)
     opts = options or GenerationOptions()
-    c = spec.to_controls()
-    t = spec.length
-    controls = Controls.from_numpy(c.traj, c.traj_mask, c.poses, c.pose_mask).repeat(samples)
-    start = time.time()
-    gen = pipeline.generate([spec.prompt] * samples, [t] * samples, controls, opts)
-    seconds = time.time() - start
-    motions = []
-    for i in range(samples):
-        joints = gen.joints[i, :t]
-        cleaned = foot_cleanup and pipeline.skeleton.name == "humanml3d"
-        if cleaned:
-            joints = fix_foot_skating(joints, gen.features[i, :t, pipeline.skeleton.slices.contacts])
-        placed = kin.align_pose(joints, c.poses, c.pose_mask, c.traj, c.traj_mask)
-        meta = {
-            "generator": "ikmo",
-            "model": str(pipeline.ckpt.meta.get("source", "")) or pipeline.ckpt.kind,
-            "variant": pipeline.ckpt.meta.get("variant"),
-            "seed": opts.seed + i if samples > 1 else opts.seed,
-            "steps": opts.steps,
-            "guidance_scale": opts.guidance_scale,
-            "controlnet": opts.use_controlnet,
-            "optimization": opts.optimization.to_dict() if opts.optimization is not None else None,
-            "foot_plant": opts.foot_plant.to_dict() if opts.foot_plant is not None else None,
-            "foot_cleanup": cleaned,
-            "seconds_per_motion": seconds / samples,
-            "spec": spec.model_dump(mode="json"),
-        }
-        motions.append(
-            MotionFile(
-                joints=joints,
-                skeleton=pipeline.skeleton.name,
-                fps=pipeline.skeleton.fps,
-                text=spec.prompt,
-                features=gen.features[i, :t],
-                traj=c.traj,
-                traj_mask=c.traj_mask,
-                poses=placed,
-                pose_mask=c.pose_mask,
-                meta=meta,
-            )
-        )
-    return motions
+    if foot_cleanup is not None:
+        opts = replace(opts, foot_cleanup=foot_cleanup)
+    return pipeline.generate_spec(spec, samples=samples, options=opts)
 
 
 def numbered(path: Path, i: int, n: int) -> Path:
@@ -136,8 +91,10 @@ def write_outputs(
     bvh: Path | None = None,
     glb: Path | None = None,
     png: Path | None = None,
+    renderers: list[str] | None = None,
 ) -> list[Path]:
-    """Write every motion (and its exports) all-or-nothing."""
+    """Write every motion (and its exports) all-or-nothing; the renderer that drew each
+    picture is appended to ``renderers`` when given."""
     from ikmo.export import export_motion
 
     n = len(motions)
@@ -155,7 +112,9 @@ def write_outputs(
                 targets += [p for p in (numbered(bvh, i, n) if bvh else None, numbered(glb, i, n) if glb else None) if p]
             if png is not None:
                 p = stack.enter_context(atomic_path(numbered(png, i, n), suffix=".png"))
-                render_png(motion, p)
+                drawn_by = render_png(motion, p)
+                if renderers is not None:
+                    renderers.append(drawn_by)
                 targets.append(numbered(png, i, n))
     return targets
 
@@ -192,16 +151,17 @@ def options_from_flags(
     controlnet: bool,
     optimization: bool,
     tau: float | None,
-    objective: str = "ikmo",
     progress: bool = True,
     foot_plant: bool = True,
+    foot_cleanup: bool = True,
 ) -> GenerationOptions:
+    """The options of ``ikmo generate``'s flags (the guidance objective is the checkpoint's)."""
     guide = None
     if optimization:
-        guide = GuidanceConfig(objective=objective) if tau is None else GuidanceConfig(tau=tau, objective=objective)
+        guide = GuidanceConfig() if tau is None else GuidanceConfig(tau=tau)
     return GenerationOptions(
         steps=steps, guidance_scale=guidance_scale, seed=seed, use_controlnet=controlnet, optimization=guide,
-        foot_plant=FootPlantConfig() if foot_plant else None, progress=progress,
+        foot_plant=FootPlantConfig() if foot_plant else None, foot_cleanup=foot_cleanup, progress=progress,
     )
 
 

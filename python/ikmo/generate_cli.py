@@ -19,7 +19,7 @@ def generate(
     png: Path = typer.Option(None, "--png", help="Also render the paper-style figure."),
     model: Path = typer.Option(None, "--model", "-m", help="Checkpoint folder (default: the shipped model)."),
     variant: str = typer.Option(None, "--variant", help="A ControlNet variant stored with the checkpoint."),
-    samples: int = typer.Option(1, "--num-samples", "-n", min=1, max=64, help="Motions to sample (seeds seed, seed+1, ...)."),
+    samples: int = typer.Option(1, "--num-samples", "-n", min=1, max=64, help="Motions to sample; sample i has seed seed+i and equals a single run with that seed."),
     seed: int = typer.Option(0, "--seed"),
     steps: int = typer.Option(100, "--steps", help="Sampler steps (respaced); 1000 = full DDPM."),
     guidance_scale: float = typer.Option(2.5, "--guidance-scale", help="Classifier-free guidance on the text."),
@@ -27,7 +27,7 @@ def generate(
     controlnet: bool = typer.Option(True, "--controlnet/--no-controlnet", help="Use the Motion ControlNet."),
     optimization: bool = typer.Option(True, "--optimization/--no-optimization", help="Use Motion Optimization."),
     foot_plant: bool = typer.Option(True, "--foot-plant/--no-foot-plant", help="Sampler's last stage: hold grounded feet still in the features; pelvis and keyframes untouched."),
-    foot_cleanup: bool = typer.Option(True, "--foot-cleanup/--no-foot-cleanup", help="Pin planted feet (two-bone IK); the pelvis path is untouched."),
+    foot_cleanup: bool = typer.Option(True, "--foot-cleanup/--no-foot-cleanup", help="Finishing: pin planted feet (two-bone IK); the pelvis path and keyframe frames are untouched."),
     threads: int = typer.Option(0, "--threads", help="CPU threads (0: default)."),
     quiet: bool = typer.Option(False, "--quiet", "-q"),
 ) -> None:
@@ -37,7 +37,6 @@ def generate(
     from ikmo.errors import IkmoError, print_error
     from ikmo.generate import (
         build_spec,
-        generate_motions,
         load_pipeline,
         options_from_flags,
         set_threads,
@@ -52,19 +51,21 @@ def generate(
             for w in motion_spec.warnings():
                 console.print(f"[yellow]note:[/] {w}")
         pipeline = load_pipeline(model, variant)
-        objective = "joints" if pipeline.ckpt.control_cfg is not None and pipeline.ckpt.control_cfg.mode == "single" else "ikmo"
         options = options_from_flags(
             steps=steps, guidance_scale=guidance_scale, seed=seed, controlnet=controlnet, optimization=optimization,
-            tau=tau, objective=objective, progress=not quiet, foot_plant=foot_plant,
+            tau=tau, progress=not quiet, foot_plant=foot_plant, foot_cleanup=foot_cleanup,
         )
-        motions = generate_motions(motion_spec, pipeline, samples=samples, options=options, foot_cleanup=foot_cleanup)
-        written = write_outputs(motions, out, bvh=bvh, glb=glb, png=png)
+        motions = pipeline.generate_spec(motion_spec, samples=samples, options=options)
+        renderers: list[str] = []
+        written = write_outputs(motions, out, bvh=bvh, glb=glb, png=png, renderers=renderers)
     except (IkmoError, ValueError, FileNotFoundError) as e:
         print_error(e)
         raise typer.Exit(2) from None
     if not quiet:
         secs = motions[0].meta["seconds_per_motion"]
         console.print(f"[green]wrote[/] {', '.join(str(p) for p in written)}  ({secs:.1f} s per motion)")
+        if renderers:
+            console.print(f"pictures drawn by {', '.join(sorted(set(renderers)))}")
 
 
 def register(app: typer.Typer) -> None:

@@ -11,11 +11,16 @@ traj           [T, 3] float32      pelvis targets used as controls (zeros where 
 traj_mask      [T] bool            frames with a trajectory target
 poses          [T, J, 3] float32   keyframe poses used as controls, placed by Align
 pose_mask      [T] bool            frames with a keyframe pose
+joint_mask     [T, J] bool         the keyframe joints that were targets (guessed ones are not)
 text           str                 the prompt
 skeleton       str                 "humanml3d" or "kit"
 fps            float               frame rate
 meta           str                 JSON: model, seed, steps, guidance settings, provenance
 =============  ==================  ==========================================================
+
+Format version 2 (``meta["format_version"]``): ``joints`` are the finished motion (a rigid
+skeleton, every post-processing step applied) and ``features`` recover to them exactly. Version
+1 files (joints cleaned after the features were stored, no ``joint_mask``) still load.
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ from ikmo.errors import DataError, ShapeError
 from ikmo.skeleton import resolve
 from ikmo.utils.atomic import atomic_path
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 
 
 @dataclass
@@ -47,6 +52,7 @@ class MotionFile:
     traj_mask: np.ndarray | None = None
     poses: np.ndarray | None = None
     pose_mask: np.ndarray | None = None
+    joint_mask: np.ndarray | None = None
     meta: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -72,15 +78,19 @@ class MotionFile:
             self.poses = np.zeros((t, j, 3), np.float32)
         if self.pose_mask is None:
             self.pose_mask = np.zeros(t, bool)
+        if self.joint_mask is None:
+            self.joint_mask = np.ones((t, j), bool)
         self.traj = np.asarray(self.traj, np.float32)
         self.traj_mask = np.asarray(self.traj_mask, bool)
         self.poses = np.asarray(self.poses, np.float32)
         self.pose_mask = np.asarray(self.pose_mask, bool)
+        self.joint_mask = np.asarray(self.joint_mask, bool)
         for name, arr, shape in (
             ("traj", self.traj, (t, 3)),
             ("traj_mask", self.traj_mask, (t,)),
             ("poses", self.poses, (t, j, 3)),
             ("pose_mask", self.pose_mask, (t,)),
+            ("joint_mask", self.joint_mask, (t, j)),
         ):
             if arr.shape != shape:
                 raise ShapeError(f"{name}: expected {list(shape)}, got {list(arr.shape)}")
@@ -98,6 +108,7 @@ class MotionFile:
             "traj_mask": self.traj_mask,
             "poses": self.poses,
             "pose_mask": self.pose_mask,
+            "joint_mask": self.joint_mask,
             "text": np.array(self.text),
             "skeleton": np.array(self.skeleton),
             "fps": np.array(float(self.fps)),
@@ -131,6 +142,7 @@ class MotionFile:
                     traj_mask=get("traj_mask"),
                     poses=get("poses"),
                     pose_mask=get("pose_mask"),
+                    joint_mask=get("joint_mask"),
                     meta=meta,
                 )
         except (OSError, ValueError, KeyError) as e:

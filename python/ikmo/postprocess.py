@@ -91,6 +91,19 @@ def _reachable_weight(toe: np.ndarray, anchor: np.ndarray, foot: np.ndarray, hip
     return lo
 
 
+def held_weights(frames: int, fixed: np.ndarray | None, blend: int) -> np.ndarray:
+    """``[T]`` how much the clean-up may move each frame: 0 on ``fixed`` frames, rising
+    linearly to 1 at ``blend + 1`` frames from the nearest one (all ones without any)."""
+    if fixed is None or not np.any(fixed):
+        return np.ones(frames)
+    fixed = np.asarray(fixed, bool)
+    if fixed.shape != (frames,):
+        raise ValueError(f"fixed: expected [{frames}] frame flags, got {list(fixed.shape)}")
+    where = np.flatnonzero(fixed)
+    distance = np.abs(np.arange(frames)[:, None] - where[None]).min(axis=1)
+    return np.clip(distance / (blend + 1), 0.0, 1.0)
+
+
 def fix_foot_skating(
     joints: np.ndarray,
     contacts: np.ndarray | None = None,
@@ -99,6 +112,7 @@ def fix_foot_skating(
     height: float = 0.05,
     blend: int = 3,
     min_frames: int = 2,
+    fixed: np.ndarray | None = None,
 ) -> np.ndarray:
     """Joints ``[T, 22, 3]`` with planted feet held still. ``contacts [T, 4]`` are the predicted
     contact labels (left ankle, left toe, right ankle, right toe; > 0.5 = contact); a foot also
@@ -106,12 +120,17 @@ def fix_foot_skating(
     watches) is pinned to its mean ground position over each contact segment by moving the
     ankle with the foot's own offset and re-solving hip–knee–ankle; the pelvis never moves.
     Where the pelvis has moved out of the leg's reach of the anchor, the foot is pinned only
-    as far as the leg reaches, so the clean-up never lifts a foot off the ground."""
+    as far as the leg reaches, so the clean-up never lifts a foot off the ground.
+
+    ``fixed [T]`` marks frames that must not move (keyframes): they are left exactly as they
+    are, and the pinning fades out over the ``blend`` frames before and after each, so a foot
+    is not pulled away from a keyframe's pose and snapped back."""
     skel = resolve(skeleton)
     if skel.name != "humanml3d":
         raise ValueError("foot clean-up supports the HumanML3D skeleton")
     out = np.array(joints, dtype=np.float64, copy=True)
     frames = out.shape[0]
+    hold = held_weights(frames, fixed, blend)
     for side, (hip, knee, ankle, toe) in LEGS.items():
         contact = None
         if contacts is not None:
@@ -128,6 +147,9 @@ def fix_foot_skating(
                     w = (hi - t) / (hi - stop + 1)
                 else:
                     w = 1.0
+                w *= hold[t]
+                if w <= 0.0:
+                    continue
                 foot = out[t, toe] - out[t, ankle]
                 reach = np.linalg.norm(out[t, knee] - out[t, hip]) + np.linalg.norm(out[t, ankle] - out[t, knee])
                 w = _reachable_weight(out[t, toe], anchor, foot, out[t, hip], 0.999 * reach, w)
@@ -139,4 +161,4 @@ def fix_foot_skating(
     return out.astype(np.float32)
 
 
-__all__ = ["contact_segments", "fix_foot_skating", "planted_frames", "two_bone_ik"]
+__all__ = ["contact_segments", "fix_foot_skating", "held_weights", "planted_frames", "two_bone_ik"]

@@ -27,10 +27,9 @@ from __future__ import annotations
 import itertools
 import json
 import re
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -40,6 +39,9 @@ from ikmo.agents.geometry import bone_lengths, check_pose, facing_yaw, target_bo
 from ikmo.errors import MissingResourceError, SpecError
 from ikmo.skeleton import HUMANML3D
 from ikmo.utils.atomic import write_text_atomic
+
+if TYPE_CHECKING:
+    from ikmo.control import Controls
 
 FPS = HUMANML3D.fps  # 20
 MAX_FRAMES = HUMANML3D.max_frames  # 196
@@ -96,6 +98,15 @@ class Keyframe(BaseModel):
         """The pose as a ``[22, 3]`` float32 array."""
         return np.asarray(self.pose, dtype=np.float32)
 
+    def target_joints(self) -> np.ndarray:
+        """``[22]`` bool: the joints generation holds to this pose (``joint_mask``, default
+        all, less ``guessed_joints``); the pelvis always, since Align places the pose by it."""
+        mask = np.ones(N_JOINTS, bool) if self.joint_mask is None else np.asarray(self.joint_mask, bool)
+        guessed = [HUMANML3D.joint_names.index(name) for name in self.guessed_joints]
+        mask[guessed] = False
+        mask[0] = True
+        return mask
+
 
 class DenseTrajectory(BaseModel):
     """Pelvis positions per frame; ``null`` frames are not controlled."""
@@ -143,20 +154,6 @@ class Provenance(BaseModel):
     estimator: str | None = None
     notes: list[str] = Field(default_factory=list, description="decisions and warnings made while planning")
     created: str = Field(default_factory=lambda: datetime.now(UTC).isoformat(timespec="seconds"))
-
-
-@dataclass
-class Controls:
-    """Dense control arrays for the generator (HumanML3D world frame, metres)."""
-
-    prompt: str
-    length: int
-    fps: float
-    traj: np.ndarray  # [T, 3] float32 pelvis positions (zeros where not controlled)
-    traj_mask: np.ndarray  # [T] bool
-    poses: np.ndarray  # [T, 22, 3] float32 (zeros where not controlled)
-    pose_mask: np.ndarray  # [T] bool
-    pose_joint_mask: np.ndarray  # [T, 22] bool: guessed or unwanted joints of a keyframe are False
 
 
 class MotionSpec(BaseModel):
@@ -243,18 +240,23 @@ class MotionSpec(BaseModel):
         return _check(self)[1]
 
     def to_controls(self) -> Controls:
-        """Dense arrays for the generator."""
+        """The generator's controls (a batch of one, ``length`` frames). A keyframe's joints
+        are targets unless its ``joint_mask`` leaves them out or it lists them in
+        ``guessed_joints``: a guess the estimator made for a joint it could not see is not
+        enforced."""
+        from ikmo.control import Controls
+
         T = self.length
         traj, traj_mask, _ = self.trajectory_arrays()
         poses = np.zeros((T, N_JOINTS, 3), dtype=np.float32)
         pose_mask = np.zeros(T, dtype=bool)
-        joint_mask = np.zeros((T, N_JOINTS), dtype=bool)
+        joint_mask = np.ones((T, N_JOINTS), dtype=bool)
         for kf in self.keyframes:
             poses[kf.frame] = kf.array()
             pose_mask[kf.frame] = True
-            joint_mask[kf.frame] = kf.joint_mask if kf.joint_mask is not None else True
+            joint_mask[kf.frame] = kf.target_joints()
         traj = np.where(traj_mask[:, None], traj, 0.0).astype(np.float32)
-        return Controls(self.prompt, T, FPS, traj, traj_mask, poses, pose_mask, joint_mask)
+        return Controls.from_numpy(traj, traj_mask, poses, pose_mask, joint_mask)
 
 
 def _trajectory_arrays(spec: MotionSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -327,7 +329,7 @@ def _check(spec: MotionSpec) -> tuple[list[str], list[str]]:
         elif low > 1.2:
             errors.append(f"{_label(i, kf)}: the whole body floats {low:.2f} m above the floor; y values are absolute heights")
         if kf.guessed_joints:
-            warnings.append(f"{_label(i, kf)}: the estimator guessed {', '.join(kf.guessed_joints)} (not visible in the image)")
+            warnings.append(f"{_label(i, kf)}: the estimator guessed {', '.join(kf.guessed_joints)} (not visible in the image; not enforced)")
 
     # Keyframes closer than their pose change allows.
     ordered = sorted((kf for kf in spec.keyframes if kf.frame < T), key=lambda k: k.frame)

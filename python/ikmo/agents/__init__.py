@@ -1,6 +1,6 @@
-"""The multi-agent planner: images and words → one validated :class:`~ikmo.agents.spec.MotionSpec`.
+"""The multi-agent planner: images and words → one validated :class:`~ikmo.spec.MotionSpec`.
 
-* :mod:`ikmo.agents.spec`        the MotionSpec model, its JSON Schema and validation.
+* :mod:`ikmo.spec`        the MotionSpec model, its JSON Schema and validation.
 * :mod:`ikmo.agents.trajectory`  Trajectory Planning Agent: parametric segments → pelvis path.
 * :mod:`ikmo.agents.estimators`  pose from an image (MediaPipe) or SMPL parameters (smplx).
 * :mod:`ikmo.agents.captions`    a 3D pose in words (posecode-style rules).

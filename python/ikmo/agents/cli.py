@@ -37,7 +37,7 @@ def plan_command(
     console = Console(stderr=True)
     try:
         if schema:
-            from ikmo.agents.spec import MotionSpec
+            from ikmo.spec import MotionSpec
             from ikmo.utils.atomic import write_text_atomic
 
             text_schema = json.dumps(MotionSpec.json_schema(), indent=2)
@@ -105,8 +105,8 @@ def _plan(console: object, *, text: str, keyframe: list[str], trajectory: str | 
     request = text + (f" (path: {trajectory})" if trajectory else "")
     spec, draft = backend.plan([{"role": "user", "content": request}], inputs, request=request, ask=False)  # type: ignore[attr-defined]
     if trajectory:  # the inline path wins over the model's reading of it
-        from ikmo.agents.spec import SegmentTrajectory
         from ikmo.agents.trajectory import parse_segments
+        from ikmo.spec import SegmentTrajectory
 
         draft.trajectory = SegmentTrajectory(segments=parse_segments(trajectory), speed=speed)
         draft.notes.append("the --trajectory path replaced the model's")

@@ -24,8 +24,8 @@ from ikmo.agents.planner import (
     parse_request,
     rule_based_draft,
 )
-from ikmo.agents.spec import MotionSpec
 from ikmo.errors import SpecError
+from ikmo.spec import MotionSpec
 
 _CONFIRM = re.compile(r"^\s*(ok|okay|yes|y|done|good|great|looks good|go|save|that's it|perfect|fine)\W*\s*$", re.I)
 _SOURCE = re.compile(r"(\S+?(?:" + "|".join(re.escape(s) for s in sorted(IMAGE_SUFFIXES | {".npy", ".npz", ".json"})) + r")(?:@\d+(?:\.\d+)?s?)?|pose:[a-z-]+(?:@\d+(?:\.\d+)?s?)?)", re.I)

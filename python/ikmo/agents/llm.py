@@ -29,8 +29,8 @@ from pydantic import ValidationError
 
 from ikmo.agents.planner import PlanDraft, PlanInputs, compose_spec, make_prompt
 from ikmo.agents.poses import ALIASES, names
-from ikmo.agents.spec import MAX_FRAMES, MotionSpec, format_validation_error
 from ikmo.errors import MissingResourceError, SpecError
+from ikmo.spec import MAX_FRAMES, MotionSpec, format_validation_error
 
 Structured = Literal["auto", "json_schema", "json_object", "none"]
 

@@ -2,7 +2,7 @@
 planner, and the composer that turns a draft plus keyframe sources into a validated spec.
 
 A :class:`PlanDraft` is what a planner decides: the prompt, the length, the path (as the
-MotionSpec's own :class:`~ikmo.agents.spec.SegmentTrajectory`), which poses happen when, and the
+MotionSpec's own :class:`~ikmo.spec.SegmentTrajectory`), which poses happen when, and the
 questions still open. Poses themselves never come from a language model: they come from images,
 pose files or the pose library, so :func:`compose_spec` loads them, places them in time, turns
 them along the path and captions them.
@@ -30,7 +30,8 @@ from ikmo.agents.captions import describe_pose
 from ikmo.agents.estimators import PoseEstimate, PoseEstimator
 from ikmo.agents.geometry import neutral_pose
 from ikmo.agents.keyframes import KeyframeRequest, load_pose_estimate, orient_pose, place_frames
-from ikmo.agents.spec import (
+from ikmo.errors import SpecError
+from ikmo.spec import (
     FPS,
     MAX_FRAMES,
     Keyframe,
@@ -39,7 +40,6 @@ from ikmo.agents.spec import (
     SegmentTrajectory,
     format_validation_error,
 )
-from ikmo.errors import SpecError
 
 DEFAULT_RADIUS = 1.5
 DEFAULT_LINE = 3.0

@@ -13,7 +13,7 @@ from ikmo.utils.atomic import atomic_path
 
 if TYPE_CHECKING:
     from ikmo.agents.estimators import PoseEstimate
-    from ikmo.agents.spec import MotionSpec
+    from ikmo.spec import MotionSpec
 
 _LEFT, _RIGHT, _MID = "#d62728", "#1f77b4", "#444444"
 

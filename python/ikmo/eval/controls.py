@@ -17,7 +17,7 @@ OmniControl's metric formulas over them):
 
 Targets are always the *unperturbed* real motion: a rotated evaluation pose is noise on the
 input, not a new target. Pose Dist (pelvis-centred, at keyframes) and pelvis-only errors are
-reported beside them. Distances are in metres for every skeleton (``ikmo.kin`` converts KIT).
+reported beside them. Distances are in metres for every skeleton (``ikmo.kinematics`` converts KIT).
 """
 
 from __future__ import annotations
@@ -27,13 +27,13 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ikmo import kin
+from ikmo import kinematics
 from ikmo.control import Controls, frames_for_level, random_rotation_matrices, rotate_poses
 from ikmo.errors import ShapeError
 from ikmo.postprocess import fix_foot_skating
 from ikmo.skeleton import Skeleton
 
-#: Names of the rows ``ikmo.kin.control_errors`` returns, in order.
+#: Names of the rows ``ikmo.kinematics.control_errors`` returns, in order.
 ROW_NAMES = ("traj_fail_20cm", "traj_fail_50cm", "kps_fail_20cm", "kps_fail_50cm", "mean_err")
 
 
@@ -99,7 +99,7 @@ def control_targets(joints: np.ndarray, truth: Controls) -> tuple[np.ndarray, np
     tm = truth.traj_mask.numpy()
     pm = truth.pose_mask.numpy()
     traj = truth.traj.numpy()
-    aligned = kin.align_pose(joints, truth.poses.numpy(), pm, traj, tm)
+    aligned = kinematics.align_pose(joints, truth.poses.numpy(), pm, traj, tm)
     hint = np.where(pm[..., None, None], aligned, 0.0).astype(np.float32)
     mask = np.repeat(pm[..., None], joints.shape[2], axis=-1)
     hint[:, :, 0] = np.where(tm[..., None], traj, hint[:, :, 0])
@@ -123,12 +123,12 @@ def aggregate_rows(rows: np.ndarray) -> dict[str, float]:
 def control_metrics(joints: np.ndarray, hint: np.ndarray, mask: np.ndarray, skeleton: Skeleton | str | None = None) -> dict[str, float]:
     """Traj.err / Loc.err (20 and 50 cm) and Avg.err (m) of ``joints`` against ``hint`` where
     ``mask`` marks the controlled joint-frames."""
-    return aggregate_rows(kin.control_errors(joints, hint, mask, skeleton=skeleton))
+    return aggregate_rows(kinematics.control_errors(joints, hint, mask, skeleton=skeleton))
 
 
 def foot_skating(joints: np.ndarray, lengths: list[int] | np.ndarray, skeleton: Skeleton | str | None = None) -> float:
     """The mean foot-skating ratio of the sequences."""
-    return float(np.mean(kin.skating_ratio(joints, np.asarray(lengths), skeleton=skeleton)))
+    return float(np.mean(kinematics.skating_ratio(joints, np.asarray(lengths), skeleton=skeleton)))
 
 
 def cleaned_foot_skating(joints: np.ndarray, features: list[np.ndarray], lengths: list[int], skeleton: Skeleton) -> float:
@@ -167,7 +167,7 @@ def evaluate_controls(joints: np.ndarray, lengths: list[int], truth: Controls, s
     pelvis[:, :, 0] = truth.traj_mask.numpy()
     pel = control_metrics(joints, hint, pelvis, skeleton)
     out.update({f"pelvis_{k}": v for k, v in pel.items() if k in ("traj_err_50", "loc_err_50", "avg_err")})
-    pd = np.asarray(kin.pose_dist(joints, truth.poses.numpy(), truth.pose_mask.numpy(), skeleton=skeleton), dtype=np.float64)
+    pd = np.asarray(kinematics.pose_dist(joints, truth.poses.numpy(), truth.pose_mask.numpy(), skeleton=skeleton), dtype=np.float64)
     out["pose_dist"] = float(np.nanmean(pd)) if np.isfinite(pd).any() else float("nan")
     out["skating_ratio"] = foot_skating(joints, lengths, skeleton)
     out["keyframe_jerk"] = keyframe_jerk(joints, lengths, truth.pose_mask.numpy(), skeleton)

@@ -119,9 +119,9 @@ ABLATIONS: dict[str, Method] = {
     "no-controlnet": Method("no-controlnet", "w/o Motion ControlNet", use_controlnet=False),
     "no-foot-plant": Method("no-foot-plant", "w/o foot planting", foot_plant=False),
     # OmniControl's own guidance: its variance floor, its schedule (the last step is one more of
-    # its late steps, no separate refinement), no temporal smoothing of the updates.
+    # its late steps, no separate refinement), no temporal smoothing of the updates, no retries.
     "single-mechanism": Method("single-mechanism", "Single mechanism (OmniControl-style)", variant="single", optimization="joints",
-                               guidance={"min_variance": 0.01, "smooth_frames": 0.0, "final_iters": 500}),
+                               guidance={"min_variance": 0.01, "smooth_frames": 0.0, "final_iters": 500, "retry_rounds": 0}),
 }
 ROTATION_STUDY: tuple[Method, ...] = (
     Method("ours+rot", "Ours (w/ rotations)", eval_rotations=True),

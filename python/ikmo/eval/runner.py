@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from ikmo import kin
+from ikmo import kinematics
 from ikmo.control import Controls
 from ikmo.data import layout
 from ikmo.errors import CheckpointError, DataError, MissingResourceError
@@ -146,7 +146,7 @@ def _pad(features: list[np.ndarray], lengths: list[int]) -> np.ndarray:
 
 
 def _joints(features: list[np.ndarray], lengths: list[int], n_joints: int) -> np.ndarray:
-    joints = kin.recover_joints(_pad(features, lengths), n_joints=n_joints)
+    joints = kinematics.recover_joints(_pad(features, lengths), n_joints=n_joints)
     for i, n in enumerate(lengths):
         joints[i, n:] = 0.0
     return joints
@@ -203,7 +203,12 @@ def _stack(parts: list[tuple[EvalControls, int]], frames: int, given: bool) -> C
     )
 
 
-def generation_options(method: Method, protocol: EvalProtocol, seed: int):
+#: Sample seeds of one evaluation seed are ``seed * SEED_STRIDE + job``: each motion's noise
+#: depends on its own index only, not on the batch it lands in.
+SEED_STRIDE = 1_000_003
+
+
+def generation_options(method: Method, protocol: EvalProtocol, seed: int, seeds: list[int] | None = None):
     from ikmo.diffusion import FootPlantConfig, GuidanceConfig
     from ikmo.pipeline import GenerationOptions
 
@@ -212,7 +217,8 @@ def generation_options(method: Method, protocol: EvalProtocol, seed: int):
         optimization = GuidanceConfig(**{**protocol.guidance, **method.guidance, "objective": method.optimization})
     return GenerationOptions(steps=protocol.steps, guidance_scale=protocol.guidance_scale, eta=protocol.eta,
                              use_controlnet=method.use_controlnet, optimization=optimization,
-                             foot_plant=FootPlantConfig() if method.foot_plant else None, seed=seed, progress=False)
+                             foot_plant=FootPlantConfig() if method.foot_plant else None, seed=seed, seeds=seeds,
+                             progress=False)
 
 
 @dataclass
@@ -231,11 +237,12 @@ def generate_jobs(
     feats: list[np.ndarray | None] = [None] * n
     j = pipe.skeleton.n_joints
     joints = np.zeros((n, max(lengths), j, 3), dtype=np.float32)
-    for chunk_no, a in enumerate(range(0, n, protocol.batch_size)):
+    for a in range(0, n, protocol.batch_size):
         chunk = order[a : a + protocol.batch_size]
         lens = [lengths[k] for k in chunk]
         controls = _stack([jobs[k] for k in chunk], max(lens), given=True)
-        gen = pipe.generate([prompts[k] for k in chunk], lens, controls, generation_options(method, protocol, seed + chunk_no))
+        seeds = [seed * SEED_STRIDE + k for k in chunk]
+        gen = pipe.generate([prompts[k] for k in chunk], lens, controls, generation_options(method, protocol, seed, seeds))
         for row, k in enumerate(chunk):
             feats[k] = gen.features[row, : lengths[k]]
             joints[k, : lengths[k]] = gen.joints[row, : lengths[k]]

@@ -176,7 +176,7 @@ def kabsch(rest: np.ndarray, target: np.ndarray) -> np.ndarray:
     return np.swapaxes(vt, -1, -2) @ (fix[:, :, None] * np.swapaxes(u, -1, -2))
 
 
-def _branch_rest(vectors: np.ndarray, ideal: np.ndarray, iterations: int = 3) -> np.ndarray:
+def branch_rest(vectors: np.ndarray, ideal: np.ndarray, iterations: int = 3) -> np.ndarray:
     """Rest offsets [K, 3] of a branching joint's children that fit every frame's ``vectors`` [T, K, 3].
 
     The raw table's directions are idealised (the hips sit straight sideways of the pelvis), so
@@ -205,10 +205,13 @@ def _skew(k: np.ndarray) -> np.ndarray:
     )
 
 
-def fit_rig(joints: np.ndarray, skeleton: RigSkeleton, lengths: str | np.ndarray = "mean") -> Rig:
+def fit_rig(joints: np.ndarray, skeleton: RigSkeleton, lengths: str | np.ndarray = "mean", *, fit_branches: bool = True) -> Rig:
     """Fit a rig to ``joints`` [T, J, 3] (metres).
 
-    ``lengths`` is ``"mean"``, ``"first"`` or an explicit [J] array of bone lengths.
+    ``lengths`` is ``"mean"``, ``"first"`` or an explicit [J] array of bone lengths. With
+    ``fit_branches`` the rest offsets of a branching joint's children are fitted to the motion
+    (:func:`branch_rest`); without, they keep the skeleton's rest directions, which is right
+    when the motion was built on that skeleton (HumanML3D's target skeleton, for instance).
     """
     joints = np.asarray(joints, dtype=np.float64)
     n = skeleton.n_joints
@@ -224,10 +227,10 @@ def fit_rig(joints: np.ndarray, skeleton: RigSkeleton, lengths: str | np.ndarray
             raise ValueError(f"lengths: expected [{n}] bone lengths, got {list(bone.shape)}")
     offsets = skeleton.rest_directions * bone[:, None]
     offsets[0] = 0.0
-    for j in range(n):
+    for j in range(n if fit_branches else 0):
         kids = skeleton.children(j)
         if len(kids) >= 2:
-            offsets[kids] = _branch_rest(joints[:, kids] - joints[:, j : j + 1], offsets[kids])
+            offsets[kids] = branch_rest(joints[:, kids] - joints[:, j : j + 1], offsets[kids])
 
     t = joints.shape[0]
     glob = np.empty((t, n, 3, 3))

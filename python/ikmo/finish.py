@@ -1,0 +1,260 @@
+"""The finished motion: what every generation returns after the sampler, and what is written.
+
+The sampler's features recover to joints whose bones stretch a little from frame to frame
+and whose planted feet may slide. Finishing makes one motion that every output agrees on:
+
+1. **Rigid fit** (:func:`rigid_joints`): the skeleton the data is built on (HumanML3D's
+   target skeleton; for KIT, which ships none, the keyframes' own bone lengths), posed by
+   forward kinematics with the rotations that best reproduce the sampled joints. Bone lengths are constant, so a BVH or
+   glTF player shows exactly these joints.
+2. **Keyframes reached** (:func:`snap_keyframes`): each seen bone turned to its keyframe's
+   direction on the keyframe frame, the frames around following; a no-op to millimetres where
+   Motion Optimization met the keyframe, and what makes a weaker guidance (the single-mechanism
+   baseline) reach it. The skeleton is fitted again after it.
+3. **Pelvis on its path** (:func:`pin_pelvis`): where Motion Optimization left the pelvis
+   off a trajectory point, the body is translated onto it, the correction fading out over the
+   neighbouring frames (``meta["pelvis_correction_m"]`` in a motion file says how far).
+4. **Foot clean-up** (:func:`ikmo.postprocess.fix_foot_skating`, HumanML3D): grounded feet
+   pinned by two-bone IK, which keeps bone lengths; the pelvis and keyframe frames do not move.
+5. **Features from the final joints** (:func:`features_for_joints`): the sampler's heading;
+   the root velocities and height, root-relative positions and local velocities recomputed
+   from the final joints in that heading; rotations and contacts from HumanML3D's
+   processing of the final joints. Recovering the features gives back the joints.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ikmo import kinematics
+from ikmo.diffusion.guidance import interpolate_sources, nearest_sources
+from ikmo.export.rig import RigSkeleton, branch_rest, fit_rig, kabsch
+from ikmo.postprocess import fix_foot_skating
+from ikmo.skeleton import Skeleton
+
+
+@dataclass(frozen=True)
+class FinishOptions:
+    """Which optional finishing steps run (the rigid fit and the features always do)."""
+
+    foot_cleanup: bool = True
+
+
+def rest_offsets(
+    skeleton: Skeleton, joints: np.ndarray, poses: np.ndarray | None = None, seen: np.ndarray | None = None
+) -> np.ndarray:
+    """``[J, 3]`` the rest offsets of the rigid skeleton. Bone lengths: the dataset's target
+    skeleton where it ships one (HumanML3D), else the median over the keyframe ``poses [K, J, 3]``
+    (the joints in ``seen [K, J]``), over ``joints [T, J, 3]`` where no keyframe shows the bone.
+    A joint with several children (pelvis, chest) carries them as one rigid shape, which differs
+    from body to body (a real HumanML3D pelvis's hips point down and out, not straight out as
+    the raw table has them), so that shape is fitted (:func:`~ikmo.export.rig.branch_rest`) to
+    the keyframes that show all of it, which are the poses the motion must show, or to the
+    motion when none does."""
+    joints = np.asarray(joints, np.float64)
+    if poses is None:
+        poses = np.zeros((0, *joints.shape[1:]))
+    poses = np.asarray(poses, np.float64)
+    seen = np.ones(poses.shape[:2], bool) if seen is None else np.asarray(seen, bool)
+
+    def frames_showing(parts: list[int]) -> np.ndarray:
+        rows = seen[:, parts].all(axis=1)
+        return poses[rows] if rows.any() else joints
+
+    parents = np.asarray(skeleton.parents)
+    lengths = np.zeros(len(parents))
+    if skeleton.target_offsets is not None:
+        lengths = np.linalg.norm(np.asarray(skeleton.target_offsets, np.float64), axis=-1)
+    else:
+        for j in np.flatnonzero(parents >= 0):
+            source = frames_showing([j, int(parents[j])])
+            lengths[j] = np.median(np.linalg.norm(source[:, j] - source[:, parents[j]], axis=-1))
+    raw = np.asarray(skeleton.raw_offsets, np.float64)
+    norms = np.linalg.norm(raw, axis=-1, keepdims=True)
+    offsets = np.where(norms > 0, raw / np.maximum(norms, 1e-12), 0.0) * lengths[:, None]
+    for j in range(len(parents)):
+        kids = np.flatnonzero(parents == j)
+        if len(kids) >= 2:
+            source = frames_showing([j, *kids.tolist()])
+            offsets[kids] = branch_rest(source[:, kids] - source[:, j : j + 1], offsets[kids])
+    return offsets
+
+
+def rigid_joints(
+    joints: np.ndarray, skeleton: Skeleton, poses: np.ndarray | None = None, seen: np.ndarray | None = None
+) -> np.ndarray:
+    """``[T, J, 3]`` the rigid skeleton of :func:`rest_offsets` fitted to ``joints`` and posed
+    by forward kinematics, every bone at its rest length on every frame.
+
+    The pelvis is placed where its children (hips, spine) put it: the rigid transform of the
+    rest pelvis that best fits them (Procrustes). The sampler's pelvis comes from integrated
+    velocities that Motion Optimization moves slowly, its children from root-relative positions
+    that it moves at once, so where the two disagree (a keyframe met by every joint but the
+    pelvis) the children are right; elsewhere the two agree to millimetres. The motion is then
+    moved as a whole so it starts where the sampler's did (above the origin)."""
+    joints = np.array(joints, np.float64, copy=True)
+    offsets = rest_offsets(skeleton, joints, poses, seen)
+    kids = np.flatnonzero(np.asarray(skeleton.parents) == 0)
+    rest = offsets[kids] - offsets[kids].mean(axis=0)
+    centre = joints[:, kids].mean(axis=1)
+    rotation = kabsch(rest, joints[:, kids] - centre[:, None])
+    start = joints[0, 0].copy()
+    joints[:, 0] = centre - rotation @ offsets[kids].mean(axis=0)
+    tree = RigSkeleton.from_table(skeleton.joint_names, skeleton.parents, offsets, skeleton.chains, tpose=False)
+    rig = fit_rig(joints, tree, np.linalg.norm(offsets, axis=-1), fit_branches=False)
+    out = rig.joint_positions()
+    out[..., [0, 2]] += (start - out[0, 0])[[0, 2]]
+    return out.astype(np.float32)
+
+
+#: Width (frames, Gaussian σ) over which a pelvis correction fades out around its trajectory
+#: frame: 0.5 s, so a correction of a few centimetres reads as a slightly different path, not a jump.
+PIN_SIGMA_FRAMES = 10.0
+
+
+def spread(corrections: np.ndarray, marked: np.ndarray, sigma: float = PIN_SIGMA_FRAMES) -> np.ndarray:
+    """``corrections [T, ...]`` given on the ``marked [T]`` frames, carried to every frame as
+    Motion Optimization spreads its updates: a marked frame keeps its own, a frame between
+    follows the nearest marked frame on each side (linear interpolation damped by a Gaussian of
+    the distance), frames further than 3σ from any get none."""
+    marked = np.asarray(marked, bool)
+    if not marked.any():
+        return np.zeros_like(corrections)
+    flat = np.where(marked.reshape(-1, *[1] * (corrections.ndim - 1)), corrections, 0.0).reshape(len(marked), -1)
+    sources = nearest_sources(torch.from_numpy(marked)[None], math.ceil(3 * sigma), sigma)
+    return interpolate_sources(torch.from_numpy(flat)[None], *sources)[0].numpy().reshape(corrections.shape)
+
+
+def snap_keyframes(
+    joints: np.ndarray,
+    skeleton: Skeleton,
+    poses: np.ndarray,
+    pose_mask: np.ndarray,
+    joint_mask: np.ndarray | None = None,
+    traj: np.ndarray | None = None,
+    traj_mask: np.ndarray | None = None,
+) -> np.ndarray:
+    """``[T, J, 3]`` the motion bent onto its keyframes: on a keyframe frame every seen bone takes
+    the keyframe pose's direction and the pelvis its Align placement, and the frames around
+    follow (:func:`spread`). Bones keep their lengths. Where Motion Optimization met the
+    keyframe this moves millimetres; where it did not (the single-mechanism baseline), the pose
+    is reached anyway, over about a second of motion on either side."""
+    joints = np.asarray(joints, np.float64)
+    keys = np.asarray(pose_mask, bool)
+    if not keys.any():
+        return joints.astype(np.float32)
+    frames, n_joints, _ = joints.shape
+    seen = np.ones((frames, n_joints), bool) if joint_mask is None else np.asarray(joint_mask, bool)
+    if traj is None or traj_mask is None:
+        traj, traj_mask = np.zeros((frames, 3)), np.zeros(frames, bool)
+    placed = np.asarray(kinematics.align_pose(joints.astype(np.float32), poses, keys, traj, traj_mask), np.float64)
+    parents = np.asarray(skeleton.parents)
+    child = np.flatnonzero(parents >= 0)
+
+    def directions(x: np.ndarray) -> np.ndarray:
+        bone = x[:, child] - x[:, parents[child]]
+        return bone / np.maximum(np.linalg.norm(bone, axis=-1, keepdims=True), 1e-12)
+
+    current = directions(joints)
+    wanted = np.where((seen[:, child] & seen[:, parents[child]])[..., None], directions(placed), current)
+    bent = current + spread(wanted - current, keys)
+    bent /= np.maximum(np.linalg.norm(bent, axis=-1, keepdims=True), 1e-12)
+    lengths = np.linalg.norm(joints[:, child] - joints[:, parents[child]], axis=-1)
+    out = np.empty_like(joints)
+    out[:, 0] = joints[:, 0] + spread(placed[:, 0] - joints[:, 0], keys)
+    for k, j in enumerate(child):  # parents come first (the tables are topologically sorted)
+        out[:, j] = out[:, parents[j]] + lengths[:, k, None] * bent[:, k]
+    return out.astype(np.float32)
+
+
+def pin_pelvis(joints: np.ndarray, traj: np.ndarray, traj_mask: np.ndarray, sigma: float = PIN_SIGMA_FRAMES) -> np.ndarray:
+    """``[T, J, 3]`` the motion translated frame by frame so the pelvis lands on every
+    trajectory point: each controlled frame moves by its own miss, the frames between follow
+    the nearest controlled frame on each side (linear interpolation damped by a Gaussian of the
+    distance, as Motion Optimization spreads its updates), frames further than 3σ from any stay.
+    Translations keep bone lengths and poses; the foot clean-up after it re-plants the feet."""
+    traj_mask = np.asarray(traj_mask, bool)
+    miss = np.where(traj_mask[:, None], np.asarray(traj, np.float64) - joints[:, 0], 0.0)
+    miss[0, [0, 2]] = 0.0  # every motion starts with its pelvis above the origin (the features' frame)
+    return (np.asarray(joints, np.float64) + spread(miss, traj_mask, sigma)[:, None]).astype(np.float32)
+
+
+def features_for_joints(joints: np.ndarray, features: np.ndarray, skeleton: Skeleton) -> np.ndarray:
+    """``[T, D]`` features that recover to ``joints [T, J, 3]`` (whose pelvis starts above the
+    origin), keeping the heading of ``features [T, D]`` (the sampler's root rotation)."""
+    joints = np.asarray(joints, np.float32)
+    frames = joints.shape[0]
+    sl = skeleton.slices
+    heading, _ = kinematics.root_rotation_and_position(torch.from_numpy(np.asarray(features, np.float32)))
+
+    def turned(q: torch.Tensor, v: np.ndarray) -> np.ndarray:
+        """``v [T, K, 3]`` rotated into the facing frame of ``q [T, 4]``."""
+        return kinematics.qrot(q[:, None].expand(*v.shape[:2], 4), torch.from_numpy(np.ascontiguousarray(v))).numpy()
+
+    root = joints[:, 0]
+    # Row t stores the pelvis step t → t+1 in the facing frame of t+1 (HumanML3D's layout; the
+    # last row, which recovery never reads, repeats the step before it).
+    step = np.concatenate([root[1:] - root[:-1], root[-1:] - root[-2:-1]])
+    facing = torch.cat([heading[1:], heading[-1:]])
+    linear = turned(facing, step[:, None])[:, 0]
+    ground = root.copy()
+    ground[:, 1] = 0.0
+    local = turned(heading, joints[:, 1:] - ground[:, None])
+    moves = np.concatenate([joints[1:] - joints[:-1], joints[-1:] - joints[-2:-1]])  # the last frame's is extrapolated
+    velocity = turned(heading, moves)
+    # Rotations and contacts do not depend on where the motion stands or faces, so HumanML3D's
+    # processing (which re-centres, floors and turns it) gives them; one extrapolated frame
+    # makes its T-1 rows T.
+    extended = np.concatenate([joints, 2 * joints[-1:] - joints[-2:-1]])
+    target = None if skeleton.target_offsets is not None else rest_offsets(skeleton, joints)  # rigid already: its own
+    processed = kinematics.features_from_joints(extended, skeleton=skeleton, target_offsets=target)
+    out = np.array(features, np.float32, copy=True)
+    out[:, sl.root_lin_vel] = linear[:, [0, 2]]
+    out[:, sl.root_height] = root[:, 1:2]
+    out[:, sl.ric] = local.reshape(frames, -1)
+    out[:, sl.rot] = processed[:, sl.rot]
+    out[:, sl.local_vel] = velocity.reshape(frames, -1)
+    out[:, sl.contacts] = processed[:, sl.contacts]
+    return out
+
+
+def finish_motion(
+    features: np.ndarray,
+    skeleton: Skeleton,
+    *,
+    traj: np.ndarray | None = None,
+    traj_mask: np.ndarray | None = None,
+    poses: np.ndarray | None = None,
+    pose_mask: np.ndarray | None = None,
+    joint_mask: np.ndarray | None = None,
+    options: FinishOptions | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(features [T, D], joints [T, J, 3])`` of the finished motion from the sampler's
+    de-normalised ``features [T, D]``, for the trajectory points ``traj [T, 3]`` at
+    ``traj_mask [T]`` and the keyframe ``poses [T, J, 3]`` at ``pose_mask [T]`` (their joints
+    in ``joint_mask [T, J]``: a joint left out does not shape the skeleton)."""
+    opts = options or FinishOptions()
+    features = np.asarray(features, np.float32)
+    if features.ndim != 2 or features.shape[1] != skeleton.feature_dim or features.shape[0] < 2:
+        raise ValueError(f"features: expected [T >= 2, {skeleton.feature_dim}], got {list(features.shape)}")
+    keyframes = None if pose_mask is None else np.asarray(pose_mask, bool)
+    shapes = seen = None
+    if poses is not None and keyframes is not None:
+        shapes = np.asarray(poses)[keyframes]
+        seen = None if joint_mask is None else np.asarray(joint_mask, bool)[keyframes]
+    joints = rigid_joints(kinematics.recover_joints(features, skeleton=skeleton), skeleton, shapes, seen)
+    if keyframes is not None and keyframes.any() and poses is not None:
+        joints = snap_keyframes(joints, skeleton, poses, keyframes, joint_mask, traj, traj_mask)
+        joints = rigid_joints(joints, skeleton, shapes, seen)  # the bent chest and pelvis made rigid again
+    if traj is not None and traj_mask is not None:
+        joints = pin_pelvis(joints, traj, traj_mask)
+    if opts.foot_cleanup and skeleton.name == "humanml3d":
+        joints = fix_foot_skating(joints, features[:, skeleton.slices.contacts], skeleton=skeleton, fixed=keyframes)
+    return features_for_joints(joints, features, skeleton), joints
+
+
+__all__ = ["FinishOptions", "features_for_joints", "finish_motion", "pin_pelvis", "rest_offsets", "rigid_joints", "snap_keyframes", "spread"]
