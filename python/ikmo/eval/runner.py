@@ -243,9 +243,12 @@ def generate_jobs(
         controls = _stack([jobs[k] for k in chunk], max(lens), given=True)
         seeds = [seed * SEED_STRIDE + k for k in chunk]
         gen = pipe.generate([prompts[k] for k in chunk], lens, controls, generation_options(method, protocol, seed, seeds))
+        # The sampler's own output: finishing (ikmo.finish) puts every pelvis on its path and
+        # every keyframe in place by construction, so the finished motion's control errors
+        # would not tell the methods apart; the tables report the sampler's.
         for row, k in enumerate(chunk):
-            feats[k] = gen.features[row, : lengths[k]]
-            joints[k, : lengths[k]] = gen.joints[row, : lengths[k]]
+            feats[k] = gen.raw_features[row, : lengths[k]]
+            joints[k, : lengths[k]] = gen.raw_joints[row, : lengths[k]]
         bar.update(len(chunk))
     return Generated([f for f in feats if f is not None], joints)
 
