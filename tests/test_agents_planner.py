@@ -129,3 +129,12 @@ def test_chat_from_stdin(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     assert "Where should the person go" in res.output
     assert MotionSpec.load(out).keyframes[0].source == "pose:kick-right"
+
+
+def test_an_inline_path_drops_the_words_path_assumptions() -> None:
+    """`--trajectory circle:radius=2` with "walks in a circle": the path is the inline one, so
+    no note says a radius was assumed for the circle the words describe."""
+    with_path = plan("a person walks in a circle", trajectory="circle:radius=2")
+    assert not any("radius" in n for n in with_path.provenance.notes), with_path.provenance.notes
+    from_words = plan("a person walks in a circle")
+    assert any("no radius given" in n for n in from_words.provenance.notes)

@@ -106,6 +106,7 @@ class ParsedRequest:
     in_place: bool = False
     prompt: str = ""
     notes: list[str] = field(default_factory=list)
+    path_notes: list[str] = field(default_factory=list)  # assumptions about the path the words describe
 
     @property
     def has_path(self) -> bool:
@@ -254,7 +255,7 @@ def parse_request(text: str, *, fps: float = FPS) -> ParsedRequest:
     for clause in clauses:
         if re.fullmatch(r"[a-z' -]*\bat\s+(frame\s*\d+|\d+(\.\d+)?\s*s\w*)", clause):
             continue  # a timed action, not a path
-        out.segments += _clause_segment(clause, out.notes)
+        out.segments += _clause_segment(clause, out.path_notes)
     out.in_place = bool(re.search(r"in place|on the spot|on the same spot|without moving|stands? still|stay(s)? still|stationary", low))
     if out.in_place:
         out.segments = [s for s in out.segments if isinstance(s, traj_mod.Hold)]
@@ -303,7 +304,7 @@ def rule_based_draft(text: str, *, keyframes: Sequence[KeyframeRequest] = (), tr
                      length: int | None = None, speed: float | None = None, ask: bool = False) -> PlanDraft:  # fmt: skip
     """The offline planner: a :class:`PlanDraft` from words (and an inline trajectory, if given)."""
     parsed = parse_request(text)
-    notes = list(parsed.notes)
+    notes = list(parsed.notes) + ([] if trajectory else parsed.path_notes)  # an inline path replaces the words' one
     segments = traj_mod.parse_segments(trajectory) if trajectory else parsed.segments
     questions = []
     if not text.strip() and not keyframes:
