@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from typer.testing import CliRunner
 
 from ikmo import kinematics
@@ -121,7 +122,7 @@ def test_sample_i_of_a_batch_is_the_single_run_with_seed_plus_i(tiny_steps_pipel
     controls = spec.to_controls()
     batch_noise = pipe.noise_source([7, 8, 9, 10], spec.length)()
     single_noise = pipe.noise_source([9], spec.length)()
-    assert torch_equal(batch_noise[2], single_noise[0])
+    assert torch.equal(batch_noise[2], single_noise[0])
     batch = pipe.generate([spec.prompt] * 4, [spec.length] * 4, controls.repeat(4), replace(opts, seed=7))
     single = pipe.generate([spec.prompt], [spec.length], controls, replace(opts, seed=9))
     assert batch.seeds == [7, 8, 9, 10] and single.seeds == [9]
@@ -133,10 +134,6 @@ def test_sample_i_of_a_batch_is_the_single_run_with_seed_plus_i(tiny_steps_pipel
     b, s = MotionFile.load(tmp_path / "b_2.npz"), MotionFile.load(tmp_path / "s.npz")
     assert b.meta["seed"] == s.meta["seed"] == 9
     np.testing.assert_allclose(b.joints, s.joints, atol=1e-5, rtol=0)
-
-
-def torch_equal(a, b) -> bool:
-    return bool((a == b).all())
 
 
 @pytest.fixture(scope="module")
