@@ -15,7 +15,14 @@ from ikmo.cli import app
 from ikmo.data import ConvertConfig, MotionDataset, convert, load_map, read_bvh
 from ikmo.data.checks import bone_angles_deg, normalise_like_humanml3d
 from ikmo.data.converter import windows
-from ikmo.data.retarget import MIRROR, RetargetOptions, retarget_clip
+from ikmo.data.retarget import (
+    MIRROR,
+    RetargetOptions,
+    handedness_score,
+    planted_frames,
+    retarget_clip,
+    retarget_joints,
+)
 from ikmo.errors import DataError
 from ikmo.skeleton import HUMANML3D
 from tests.fixtures_data import synth
@@ -235,6 +242,52 @@ def test_handedness_check_and_fix(tmp_path):
         retarget_clip(read_bvh(path))
     fixed = retarget_clip(read_bvh(path), opts=RetargetOptions(handedness="fix"))
     assert "mirrored" in fixed.notes[-1]
+
+
+def sprint(frames: int = 80, fps: float = 20.0, speed: float = 6.0) -> np.ndarray:
+    """A sprint-like take of a correct rig facing +z: each foot stands for 15 % of its stride
+    (flat, toes forward) and swings for the rest, kicked up behind the body, toes pointing back."""
+    from ikmo.data.joint_maps import HUMANML3D_JOINTS
+
+    j = {n: i for i, n in enumerate(HUMANML3D_JOINTS)}
+    stride = 20  # frames
+    out = np.zeros((frames, 22, 3))
+    rng = np.random.default_rng(0)
+    rest = rng.normal(0, 0.1, size=(22, 3)) + np.array([0, 0.9, 0])  # distinct joints for the other bones
+    for t in range(frames):
+        pelvis = np.array([0.0, 0.95, speed * t / fps])
+        out[t] = rest + pelvis - rest[0]
+        out[t, 0] = pelvis
+        for side, x, offset in (("left", 0.1, 0), ("right", -0.1, stride // 2)):
+            out[t, j[f"{side}_hip"]] = pelvis + np.array([x, -0.05, 0])
+            out[t, j[f"{side}_shoulder"]] = pelvis + np.array([1.8 * x, 0.5, 0])
+            phase = ((t + offset) % stride) / stride
+            if phase < 0.15:  # planted where it landed
+                landed = t - round(phase * stride)
+                ankle = np.array([x, 0.08, speed * landed / fps + 0.3])
+                toe = [0, -0.05, 0.14]
+            else:  # kicked up behind
+                ankle = pelvis + np.array([x, -0.45, -0.35])
+                toe = [0, -0.06, -0.13]
+            out[t, j[f"{side}_ankle"]] = ankle
+            out[t, j[f"{side}_foot"]] = ankle + toe
+    return out
+
+
+def test_a_sprint_of_a_correct_rig_passes_the_handedness_check(tmp_path):
+    joints = sprint()
+    planted = planted_frames(joints, 20.0)
+    assert 0.05 < planted["left"].mean() < 0.25 and 0.05 < planted["right"].mean() < 0.25
+    # Over the whole take the toes point backwards more often than forwards ...
+    toes = joints[:, [10, 11]] - joints[:, [7, 8]]  # left/right foot − ankle
+    assert np.mean(np.sign(toes[..., 2])) < -0.4
+    # ... but the standing feet point forwards: the take is right-handed and converts as it is.
+    assert handedness_score(joints, 20.0) == 1.0
+    r = retarget_joints(joints, tmp_path / "sprint.npy", fps=20.0)
+    assert not any("mirrored" in n for n in r.notes)
+    swapped = joints[:, list(MIRROR)]  # left and right labels swapped, geometry kept
+    with pytest.raises(DataError, match="left and right look swapped"):
+        retarget_joints(swapped, tmp_path / "swapped.npy", fps=20.0)
 
 
 def test_units_and_up_can_be_given(tmp_path):

@@ -235,10 +235,14 @@ def load_image(image: Any) -> tuple[np.ndarray, str]:
             raise MissingResourceError(f"image {path} not found")
         try:
             with Image.open(path) as im:
+                im.load()  # decode now: a truncated or corrupt file fails here, not later
                 im = ImageOps.exif_transpose(im)
                 return np.asarray(im.convert("RGB")), str(path)
         except UnidentifiedImageError:
-            raise SpecError(f"{path} is not an image file PIL can read") from None
+            empty = " (the file is empty)" if path.stat().st_size == 0 else ""
+            raise SpecError(f"{path} is not an image file PIL can read{empty}") from None
+        except (OSError, SyntaxError, ValueError) as e:  # PIL's errors for truncated data and bad checksums
+            raise SpecError(f"{path} is a damaged image that cannot be decoded ({e})") from None
     if isinstance(image, Image.Image):
         return np.asarray(image.convert("RGB")), "image"
     arr = np.asarray(image)

@@ -105,6 +105,9 @@ def load_pose_estimate(
     if not path.is_file():
         raise MissingResourceError(f"keyframe source {path} not found (expected an image, a .npy/.json/.npz pose, or pose:NAME)")
     if suffix in IMAGE_SUFFIXES:
+        from ikmo.agents.estimators import load_image
+
+        load_image(path)  # a damaged file is reported now, before an estimator loads
         if estimator is None:
             from ikmo.agents.estimators import default_estimator
 

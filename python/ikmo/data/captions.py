@@ -48,6 +48,19 @@ def bandai_captions(content: str, style: str) -> list[str]:
     return [f"a person {verb} {adverb}.", f"{subject} {verb2}.", f"someone {verb2} {adverb}."]
 
 
+def label_caption(stem: str, content: str | None, style: str | None) -> str:
+    """A caption for a take whose labels we do not know: the content label's words (or the file
+    name's, without its corpus prefix and take number) and the style's, if any.
+
+    ``("dataset-2_jump-high_proud_003", "jump-high", "proud")`` → ``"a person does jump high in a proud style."``
+    """
+    words = content or re.sub(r"^dataset-\d+_", "", stem)
+    words = re.sub(r"[_\-]+", " ", re.sub(r"_?\d+$", "", words)).strip().lower() or "a motion"
+    known_style = BANDAI_STYLE.get(style or "")
+    manner = f" {known_style[0]}" if known_style else f" in a {style.replace('-', ' ')} style" if style else ""
+    return f"a person does {words}{manner}."
+
+
 # --- CMU trial descriptions --------------------------------------------------------------------
 
 _THIRD_PERSON_IRREGULAR = {"go": "goes", "do": "does", "be": "is", "have": "has"}

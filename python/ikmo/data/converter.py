@@ -310,6 +310,19 @@ def _encode(batch: list[np.ndarray]) -> list[np.ndarray | IkmoError]:
     return out
 
 
+def caption_fallback_warnings(records: list[FileRecord]) -> list[str]:
+    """One warning per kind of caption fallback (an unknown label, a missing label file), with
+    how many files it hit and the first of them; each file's note names its own."""
+    kinds: dict[str, list[str]] = {}
+    for r in records:
+        for note in r.notes:
+            if note.startswith("caption fallback: "):
+                kind = note.removeprefix("caption fallback: ").split(": caption made", 1)[0]
+                kinds.setdefault(kind, []).append(Path(r.source).name)
+    return [f"{kind}: {len(files)} file(s) captioned from their file name and label text (first: {files[0]})"
+            for kind, files in kinds.items()]
+
+
 def convert_one(src: _Source, cfg: ConvertConfig, joint_map: JointMap | None, out: Path) -> FileRecord:
     """Convert one source file into ``out`` (clip files only; splits and stats come later)."""
     from ikmo import kinematics
@@ -339,6 +352,8 @@ def convert_one(src: _Source, cfg: ConvertConfig, joint_map: JointMap | None, ou
         rec.seconds = time.perf_counter() - t0
         return rec
     captions = _captions(src, cfg)
+    if info.extra.get("caption_fallback"):
+        rec.notes.append(f"caption fallback: {info.extra['caption_fallback']} ({captions[0]!r})")
     group = info.group or Path(src.id_stem).parent.as_posix()
     items: list[tuple[str, np.ndarray, int, bool, list[str]]] = []
     for k, (a, b) in enumerate(spans):
@@ -515,7 +530,7 @@ def convert(
     bar.close()
     order = {str(s.path): i for i, s in enumerate(sources)}
     records.sort(key=lambda r: order.get(r.source, -1))
-    warnings: list[str] = []
+    warnings = caption_fallback_warnings(records)
     if not any(r.clips for r in records):
         report = ConvertReport(out, records, {}, warnings, time.perf_counter() - t0, settings)
         write_text_atomic(out / layout.REPORT_FILE, json.dumps(report.to_dict(), indent=1, default=str))

@@ -207,8 +207,12 @@ class MotionDataset(Dataset):
         return max(m, min(n, unit))
 
     def __getitem__(self, index: int) -> dict[str, Any]:
+        return self.draw(index, self._generator())
+
+    def draw(self, index: int, rng: np.random.Generator) -> dict[str, Any]:
+        """The item with its caption and window drawn by ``rng`` (evaluation seeds each item
+        on its own, so a draw does not depend on which items came before it)."""
         name, motion, captions = self._items[index]
-        rng = self._generator()
         cap = captions[int(rng.integers(len(captions)))]
         m = self.crop_length(len(motion), rng)
         start = int(rng.integers(0, len(motion) - m + 1))

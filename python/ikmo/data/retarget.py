@@ -111,23 +111,51 @@ def measure_up(joints: np.ndarray, source: Path) -> str:
     return ("" if v[axis] > 0 else "-") + "xyz"[axis]
 
 
-def handedness_score(joints: np.ndarray) -> float:
+#: A foot counts as planted where its ankle moves slower than this (m/s) ...
+PLANTED_SPEED = 0.4
+#: ... and sits within this height (m) of its lowest point over the take.
+PLANTED_HEIGHT = 0.06
+
+
+def planted_frames(joints: np.ndarray, fps: float) -> dict[str, np.ndarray]:
+    """Per foot (``left``/``right``), the frames ``[T]`` where it stands on the ground: slow and
+    near its lowest height (Y up, metres)."""
+    out = {}
+    for side in ("left", "right"):
+        ankle = joints[:, J[f"{side}_ankle"]]
+        speed = np.zeros(len(ankle))
+        if len(ankle) > 1:
+            step = np.linalg.norm(np.diff(ankle, axis=0), axis=-1) * fps
+            speed[:-1] = step
+            speed[-1] = step[-1]
+        out[side] = (speed < PLANTED_SPEED) & (ankle[:, 1] < ankle[:, 1].min() + PLANTED_HEIGHT)
+    return out
+
+
+def handedness_score(joints: np.ndarray, fps: float = 20.0) -> float:
     """+1 when the toes point where HumanML3D's facing formula says the body faces, -1 when
-    they point backwards (left and right swapped relative to the geometry)."""
+    they point backwards (left and right swapped relative to the geometry).
+
+    Judged on the frames where a foot is planted: a standing foot points the way the body faces
+    in any gait, while a swinging one need not (a sprinter's feet kick up behind the body for
+    most of the stride). A take with no planted frame (a jump, a seated motion) is judged on
+    every frame."""
     across = (joints[:, J["right_hip"]] - joints[:, J["left_hip"]]) + (
         joints[:, J["right_shoulder"]] - joints[:, J["left_shoulder"]]
     )
     forward = np.cross(np.array([0.0, 1.0, 0.0]), across)
-    toes = (joints[:, J["left_foot"]] - joints[:, J["left_ankle"]]) + (
-        joints[:, J["right_foot"]] - joints[:, J["right_ankle"]]
-    )
-    toes[:, 1] = 0.0
-    dot = np.sum(forward * toes, axis=-1)
-    scale = np.linalg.norm(forward, axis=-1) * np.linalg.norm(toes, axis=-1)
-    valid = scale > 1e-8
-    if not valid.any():
-        return 0.0
-    return float(np.mean(np.sign(dot[valid])))
+    planted = planted_frames(joints, fps)
+    use_planted = sum(int(m.sum()) for m in planted.values()) >= 3
+    signs = []
+    for side in ("left", "right"):
+        toes = joints[:, J[f"{side}_foot"]] - joints[:, J[f"{side}_ankle"]]
+        toes[:, 1] = 0.0
+        frames = planted[side] if use_planted else np.ones(len(toes), dtype=bool)
+        dot = np.sum(forward[frames] * toes[frames], axis=-1)
+        scale = np.linalg.norm(forward[frames], axis=-1) * np.linalg.norm(toes[frames], axis=-1)
+        signs.append(np.sign(dot[scale > 1e-8]))
+    every = np.concatenate(signs)
+    return float(every.mean()) if every.size else 0.0
 
 
 def check_bones(joints: np.ndarray, source: Path, map_name: str) -> None:
@@ -176,7 +204,7 @@ def _finish(
     joints = joints @ _rotation_to_y_up(up_axis).T
     check_bones(joints, source, map_name)
     if opts.handedness != "ignore":
-        score = handedness_score(joints)
+        score = handedness_score(joints, fps)
         if score < -0.2:
             if opts.handedness == "check":
                 raise DataError(

@@ -15,7 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ikmo.data.captions import bandai_captions, description_caption
+from ikmo.data.captions import bandai_captions, description_caption, label_caption
 from ikmo.data.texts import parse_line
 from ikmo.errors import DataError
 
@@ -118,22 +118,35 @@ class BandaiLabels:
         path = Path(path)
         label = path.with_suffix(".json")
         content = style = None
+        fallback = ""
         if label.is_file():
             try:
                 data = json.loads(label.read_text(encoding="utf-8"))
-                content, style = self.content[int(data["content"])], self.style[int(data["style"])]
-            except (ValueError, KeyError, IndexError, TypeError) as e:
+                i, j = int(data["content"]), int(data["style"])
+            except (ValueError, KeyError, TypeError) as e:
                 raise DataError(f"{label}: not a Bandai label file ({{'content': i, 'style': j}}): {e}") from None
+            content = self.content[i] if 0 <= i < len(self.content) else f"content {i}"
+            style = self.style[j] if 0 <= j < len(self.style) else None
+            if style is None:
+                fallback = f"style index {j} is not in cfg/style_label.txt"
         else:
             m = self._NAME.fullmatch(path.stem)
             if m:
                 content, style = m.group("content"), m.group("style")
+            else:
+                fallback = "no label file and no label in the file name"
         captions: tuple[str, ...] = ()
-        if content and style:
+        if content and style and not fallback:
             try:
                 captions = tuple(bandai_captions(content, style))
-            except ValueError as e:
-                raise DataError(f"{label}: {e}") from None
+            except ValueError as e:  # a label vocabulary other than dataset-2's
+                fallback = str(e)
+        if fallback or not captions:
+            fallback = fallback or "no caption from the labels"
+            captions = (label_caption(path.stem, content, style),)
+        extra: dict[str, object] = {"content": content, "style": style}
+        if fallback:
+            extra["caption_fallback"] = f"{fallback}: caption made from the file name and label text"
         return SourceInfo(
             take=f"bandai2:{path.stem}",
             group=f"{content}/{style}" if content else "bandai2",
@@ -141,7 +154,7 @@ class BandaiLabels:
             id_stem=path.stem.removeprefix("dataset-2_"),
             corpus="bandai2",
             license="CC BY-NC 4.0 (Bandai Namco Research Inc.; non-commercial use, attribution required)",
-            extra={"content": content, "style": style},
+            extra=extra,
         )
 
 
