@@ -1,4 +1,4 @@
-"""Rust kinematics vs the torch twin vs numpy, measured side by side in one run.
+"""Rust kinematics vs the field's own formulation, the torch twin and numpy, side by side in one run.
 
     python benchmarks/kin.py [--threads 2] [--repeat 7]
 
@@ -18,6 +18,7 @@ import torch
 from rich.console import Console
 from rich.table import Table
 
+from benchmarks import ric_reference
 from benchmarks.numpy_reference import control_rows, skating_ratio
 from benchmarks.timing import median_ratio, side_by_side
 from ikmo import kinematics
@@ -42,6 +43,7 @@ def main() -> None:
             {
                 "rust": lambda: kinematics.recover_joints(feats),
                 "twin": lambda: kinematics.recover_from_ric(feats_t),
+                "original": lambda: ric_reference.recover_from_ric(feats_t),
                 "copy": lambda: (feats.copy(), joints_like.copy()),
             },
             args.repeat,
@@ -89,7 +91,8 @@ def main() -> None:
         speedup = median_ratio(times[baseline], times["rust"])
         table.add_row(kernel, ms(times["rust"]) if kernel else "", label, ms(times[baseline]), f"{speedup:.1f}x", target)
 
-    row("features→joints B=256 T=196", recover, "twin", "torch twin", "≥ 4x")
+    row("features→joints B=256 T=196", recover, "original", "HumanML3D's formulation (torch)", "≥ 4x")
+    row("", recover, "twin", "torch twin", "≥ 4x")
     row("", recover, "copy", "numpy copy of in+out", "≥ 1x")
     row("skating + control B=256", metrics, "numpy", "numpy loops", "≥ 20x")
     row("guidance loss+grad B=32 T=196", guidance, "twin", "torch autograd (twin)", "≥ 10x")

@@ -56,6 +56,17 @@ def test_torch_twin_matches_reference(parity) -> None:
     assert np.abs(joints21 - parity["joints21"]).max() <= 1e-6 * np.abs(parity["joints21"]).max()
 
 
+def test_the_field_formulation_baseline_matches_the_reference(parity) -> None:
+    """``benchmarks/ric_reference.py`` (the baseline of the features→joints benchmark) computes
+    what the parity vectors hold, for both skeletons."""
+    from benchmarks import ric_reference
+
+    joints = ric_reference.recover_from_ric(torch.from_numpy(parity["feats22"]), 22).numpy()
+    assert np.abs(joints - parity["joints22"]).max() < 1e-4
+    joints21 = ric_reference.recover_from_ric(torch.from_numpy(parity["feats21"]), 21).numpy()
+    assert np.abs(joints21 - parity["joints21"]).max() <= 1e-6 * np.abs(parity["joints21"]).max()
+
+
 def test_real_motion_recovers_to_its_stored_joints(shared) -> None:
     feats = np.load(shared / "reference/humanml3d/new_joint_vecs/012314.npy")
     joints = np.load(shared / "reference/humanml3d/new_joints/012314.npy")

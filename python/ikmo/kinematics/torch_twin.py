@@ -21,11 +21,17 @@ def qinv(q: torch.Tensor) -> torch.Tensor:
 
 
 def qrot(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """Rotate ``v [..., 3]`` by unit quaternions ``q [..., 4]``."""
-    qvec = q[..., 1:]
+    """Rotate ``v [..., 3]`` by unit quaternions ``q [..., 4]`` (broadcast to ``v``'s batch).
+
+    Both are flattened to contiguous ``[N, 4]`` / ``[N, 3]`` first: the cross products on a
+    broadcast (stride-0) quaternion tensor run several times slower on the CPU."""
+    shape = v.shape
+    q = q.expand(*shape[:-1], 4).reshape(-1, 4)
+    v = v.reshape(-1, 3)
+    qvec = q[:, 1:]
     uv = torch.linalg.cross(qvec, v, dim=-1)
     uuv = torch.linalg.cross(qvec, uv, dim=-1)
-    return v + 2 * (q[..., :1] * uv + uuv)
+    return (v + 2 * (q[:, :1] * uv + uuv)).reshape(shape)
 
 
 def root_rotation_and_position(features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
