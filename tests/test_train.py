@@ -54,6 +54,23 @@ def test_resume_gives_identical_weights(dataset, tmp_path) -> None:
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 
+def test_a_budgeted_run_resumed_to_the_end_gives_the_uninterrupted_weights(dataset, tmp_path) -> None:
+    from ikmo.train.config import parse_duration
+
+    assert [parse_duration(t) for t in ("2h", "90m", "1h30m", "45s", "12")] == [7200, 5400, 5400, 45, 12]
+    with pytest.raises(ConfigError, match="duration like 2h"):
+        parse_duration("two hours")
+    straight = train(_cfg(dataset, tmp_path / "a", steps=6), progress=False)
+    cut = train(_cfg(dataset, tmp_path / "b", steps=6, budget=1e-9), progress=False)  # spent after the first step
+    assert cut.stopped_at == 1 and not (tmp_path / "b" / "final").exists()
+    again = train(_cfg(dataset, tmp_path / "b", steps=6, budget=1e-9), progress=False)  # each run makes one more step
+    assert again.stopped_at == 2
+    resumed = train(_cfg(dataset, tmp_path / "b", steps=6), progress=False)
+    assert resumed.stopped_at is None
+    a, b = _weights(straight.final), _weights(resumed.final)
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
 def test_control_training_on_a_base(dataset, tmp_path) -> None:
     base = train(_cfg(dataset, tmp_path / "base"), progress=False)
     ctrl = train(_cfg(dataset, tmp_path / "ctrl", task="control", base=str(base.final), steps=4), progress=False)

@@ -9,15 +9,22 @@ import typer
 train_app = typer.Typer(help="Train the base model (text → motion) or the Motion ControlNet.", no_args_is_help=True)
 
 _CONFIG = typer.Option(None, "--config", "-c", help="YAML/TOML/JSON file with TrainConfig fields.")
+_BUDGET = typer.Option(None, "--budget", help="Wall-clock budget (2h, 90m, 1h30m): stop resumably once it is spent.")
 
 
 def _run(task: str, config: Path | None, **flags) -> None:
     from rich.console import Console
 
     from ikmo.train import load_train_config, train
+    from ikmo.train.config import parse_duration
 
-    cfg = load_train_config(config, task=task, **flags)
+    budget = flags.pop("budget", None)
+    cfg = load_train_config(config, task=task, budget=parse_duration(budget) if budget else None, **flags)
     result = train(cfg)
+    if result.stopped_at is not None:
+        Console().print(f"[bold yellow]stopped[/] by the budget after step {result.stopped_at} of {result.steps} "
+                        f"(last loss {result.last_loss:.4f}); run the same command again to resume from {cfg.out}")
+        return
     Console().print(f"[bold green]done[/]: {result.steps} steps, last loss {result.last_loss:.4f}; weights in {result.final}")
 
 
@@ -35,10 +42,11 @@ def base(
     save_every: int = typer.Option(None, "--save-every"),
     bf16: bool = typer.Option(None, "--bf16/--no-bf16", help="CPU bfloat16 autocast."),
     device: str = typer.Option(None),
+    budget: str = _BUDGET,
 ) -> None:
     """Train the text-to-motion denoiser."""
     _run("base", config, data=_s(data), out=_s(out), preset=preset, steps=steps, batch_size=batch_size, lr=lr,
-         seed=seed, num_workers=num_workers, save_every=save_every, bf16=bf16, device=device)
+         seed=seed, num_workers=num_workers, save_every=save_every, bf16=bf16, device=device, budget=budget)
 
 
 @train_app.command("control")
@@ -57,6 +65,7 @@ def control(
     save_every: int = typer.Option(None, "--save-every"),
     bf16: bool = typer.Option(None, "--bf16/--no-bf16"),
     device: str = typer.Option(None),
+    budget: str = _BUDGET,
 ) -> None:
     """Train the Motion ControlNet and its encoders on a frozen base model."""
     control_cfg = {}
@@ -65,7 +74,8 @@ def control(
     if rotation is not None:
         control_cfg["pose_rotation_deg"] = rotation
     _run("control", config, data=_s(data), base=_s(base), out=_s(out), control=control_cfg or None, steps=steps,
-         batch_size=batch_size, lr=lr, seed=seed, num_workers=num_workers, save_every=save_every, bf16=bf16, device=device)
+         batch_size=batch_size, lr=lr, seed=seed, num_workers=num_workers, save_every=save_every, bf16=bf16, device=device,
+         budget=budget)
 
 
 @train_app.command("assemble")

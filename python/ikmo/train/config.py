@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import math
 import os
+import re
 import tomllib
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
@@ -31,6 +33,7 @@ class TrainConfig:
     base: str = ""  # base checkpoint (control task)
     steps: int = 20000
     stop_at: int = 0  # stop (resumably) once this step is reached; 0 = run all `steps`
+    budget: float = 0.0  # wall-clock seconds; stop (resumably) after the step that crosses it; 0 = none
     batch_size: int = 64
     lr: float = 1e-4  # the paper trains 1e-5 for far longer on a GPU
     weight_decay: float = 0.0
@@ -54,6 +57,8 @@ class TrainConfig:
                 raise ConfigError(f"{name}: must be positive, got {getattr(self, name)}")
         if self.lr <= 0:
             raise ConfigError(f"lr: must be positive, got {self.lr}")
+        if not (self.budget >= 0 and math.isfinite(self.budget)):
+            raise ConfigError(f"budget: expected seconds >= 0 (0: none), got {self.budget}")
         if self.lr_schedule not in ("constant", "cosine"):
             raise ConfigError(f"lr_schedule: expected 'constant' or 'cosine', got {self.lr_schedule!r}")
 
@@ -96,7 +101,21 @@ def load_train_config(path: str | Path | None, **overrides: Any) -> TrainConfig:
     for key in ("data", "out", "base"):  # ~ and $VARS in paths, so one file works on every machine
         if isinstance(data.get(key), str):
             data[key] = os.path.expandvars(os.path.expanduser(data[key]))
+    if isinstance(data.get("budget"), str):  # "2h" in a config file
+        data["budget"] = parse_duration(data["budget"])
     try:
         return TrainConfig(**data).with_overrides(**overrides)
     except TypeError as e:
         raise ConfigError(str(e)) from None
+
+
+def parse_duration(text: str) -> float:
+    """``"2h"``, ``"90m"``, ``"1h30m"``, ``"45s"`` or plain seconds → seconds."""
+    t = str(text).strip().lower()
+    if re.fullmatch(r"\d+(\.\d+)?", t):
+        return float(t)
+    m = re.fullmatch(r"(?:(\d+(?:\.\d+)?)h)?(?:(\d+(?:\.\d+)?)m)?(?:(\d+(?:\.\d+)?)s)?", t)
+    if not t or m is None:
+        raise ConfigError(f"budget: expected a duration like 2h, 90m, 1h30m or 45s, got {text!r}")
+    h, mi, sec = (float(g) if g else 0.0 for g in m.groups())
+    return h * 3600 + mi * 60 + sec

@@ -45,6 +45,7 @@ class RunResult:
     final: Path
     steps: int
     last_loss: float
+    stopped_at: int | None = None  # the step a wall-clock budget stopped the run at (resume to finish)
 
 
 def _setup_distributed(device: torch.device) -> Sharding:
@@ -169,6 +170,7 @@ def train(cfg: TrainConfig, *, progress: bool = True) -> RunResult:
     bar = tqdm(total=cfg.steps, initial=start, desc=f"train {cfg.task}", disable=not (progress and main), dynamic_ncols=True)
     module.train()
     running, last_loss, t0 = 0.0, float("nan"), time.time()
+    stopped_at: int | None = None
 
     def save(step: int, folder: Path) -> None:
         ckpt = Checkpoint(
@@ -232,9 +234,16 @@ def train(cfg: TrainConfig, *, progress: bool = True) -> RunResult:
                 _write_csv(log_path, log_rows)
             if done % cfg.save_every == 0 or done == end:
                 save(done, last_dir)
+        if done < end and _budget_spent(cfg, t0, sharding, device):
+            if main:
+                save(done, last_dir)
+                _write_csv(log_path, log_rows)
+                print(f"budget of {cfg.budget:.0f} s reached after step {done} of {cfg.steps}; the same command resumes")
+            stopped_at = done
+            break
     bar.close()
     final = out / FINAL
-    if main and end == cfg.steps:
+    if main and end == cfg.steps and stopped_at is None:
         Checkpoint.load(last_dir).save(final)  # the weights alone, without the optimizer state
     if main:
         (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
@@ -243,7 +252,18 @@ def train(cfg: TrainConfig, *, progress: bool = True) -> RunResult:
             tb.close()
     if sharding.world > 1:
         _check_in_sync(module, sharding)
-    return RunResult(out=out, final=final, steps=cfg.steps, last_loss=last_loss)
+    return RunResult(out=out, final=final, steps=cfg.steps, last_loss=last_loss, stopped_at=stopped_at)
+
+
+def _budget_spent(cfg: TrainConfig, t0: float, sharding: Sharding, device: torch.device) -> bool:
+    """Whether the wall-clock budget is used up; under DDP every rank gets rank 0's answer, so
+    all stop after the same step."""
+    if cfg.budget <= 0:
+        return False
+    flag = torch.tensor([float(time.time() - t0 >= cfg.budget)], device=device)
+    if sharding.world > 1:
+        dist.broadcast(flag, src=0)
+    return bool(flag.item())
 
 
 def _check_in_sync(module: torch.nn.Module, sharding: Sharding) -> None:
