@@ -1,12 +1,12 @@
 """How long `ikmo eval` takes here: generation seconds per motion for every method, measured in
-one run, and the projected time of a full evaluation (all methods, all five levels).
+one run, and the projected time of a protocol's evaluation (its methods, levels and seeds).
 
 The model is a randomly initialised checkpoint of the shipped default's size (the ``cpu``
 preset, with ``single`` and ``no-rotation`` variants): sampling and Motion Optimization cost
 the same whatever the weights. Lengths are those of the prepared corpus's test motions when
 it is there (``ikmo data prepare``), else of a synthetic set. Run:
 
-    nice -n 10 python benchmarks/eval_throughput.py [--motions 8] [--threads N] [--protocol cpu]
+    nice -n 10 python benchmarks/eval_throughput.py [--motions 8] [--threads N] [--protocol default] [--rotations]
 """
 
 from __future__ import annotations
@@ -50,7 +50,8 @@ def _random_checkpoint(folder: Path, data: Path) -> Path:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--motions", type=int, default=8, help="test motions measured per level")
-    ap.add_argument("--protocol", default="cpu")
+    ap.add_argument("--protocol", default="default")
+    ap.add_argument("--rotations", action="store_true", help="add the rotation study's methods")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     ap.add_argument("--data", type=Path, default=None, help="dataset folder (default: the prepared corpus)")
     args = ap.parse_args()
@@ -86,8 +87,8 @@ def main() -> None:
         ds = MotionDataset(data, "test", warn=False)
     ev = Evaluator.build(ev_cfg, ds.mean, ds.std, words=words, dataset=dataset_fingerprint(data)).eval()
     full = PROTOCOLS[args.protocol]
-    proto = full.with_overrides(motions=args.motions, mm_motions=min(full.mm_motions, args.motions))
-    methods = select_methods(None, rotations=True)
+    proto = full.with_overrides(motions=args.motions, mm_motions=min(full.mm_motions, args.motions), seeds=1)
+    methods = select_methods(None, rotations=args.rotations)
     t0 = time.time()
     res = evaluate(model, data, methods, proto, ev, progress=True, log=lambda m: None)
     wall = time.time() - t0
@@ -95,21 +96,24 @@ def main() -> None:
     gen_total = sum(v["generation_seconds"] for v in per.values())
     overhead = wall - gen_total
     n_full = min(full.motions or len(ds), len(ds))
-    base = per["no-optimization"]["seconds_per_sample"]
+    measured = {k: args.motions * len(proto.levels) + (proto.mm_motions * proto.mm_repeats if k in proto.mm_methods else 0)
+                for k in per}
+    rate = {k: v["generation_seconds"] / measured[k] for k, v in per.items()}
+    base = rate["no-optimization"]
     print(f"\nmeasured on {torch.get_num_threads()} torch thread(s), {args.motions} motions × {len(proto.levels)} levels per "
           f"method, {proto.steps or 'all'} steps; test lengths mean {np.mean(ds.lengths):.0f} frames")
     print(f"{'method':<18}{'s/motion':>10}{'× no-opt':>10}{'projected s':>13}")
     projected = 0.0
-    for key, v in per.items():
-        samples = n_full * len(full.levels) + (full.mm_motions * full.mm_repeats if key in full.mm_methods else 0)
-        secs = v["seconds_per_sample"] * samples * full.replications
+    for key in per:
+        samples = n_full * len(full.levels) * full.seeds + (full.mm_motions * full.mm_repeats if key in full.mm_methods else 0)
+        secs = rate[key] * samples
         projected += secs
-        print(f"{key:<18}{v['seconds_per_sample']:>10.3f}{v['seconds_per_sample'] / base:>10.2f}{secs:>13.0f}")
-    scale = n_full / args.motions
+        print(f"{key:<18}{rate[key]:>10.3f}{rate[key] / base:>10.2f}{secs:>13.0f}")
+    scale = n_full * full.seeds / args.motions
     projected += overhead * scale  # embeddings and metrics grow with the motions too
     print(f"overhead (load, embeddings, metrics) measured {overhead:.0f} s")
-    print(f"projected `ikmo eval --rotations` with protocol {args.protocol!r} ({n_full} motions/level, "
-          f"{full.replications} replication(s)): {projected / 60:.1f} min")
+    print(f"projected `ikmo eval` with protocol {args.protocol!r} ({n_full} motions/level, {full.seeds} seed(s)): "
+          f"{projected / 60:.1f} min")
 
 
 if __name__ == "__main__":

@@ -6,16 +6,10 @@ import numpy as np
 import pytest
 import torch
 
+from ikmo import kinematics
 from ikmo.control import frames_for_level
-from ikmo.eval.controls import (
-    aggregate_rows,
-    control_metrics,
-    control_targets,
-    evaluate_controls,
-    foot_skating,
-    keyframe_jerk,
-    sample_eval_controls,
-)
+from ikmo.eval import records
+from ikmo.eval.controls import aggregate_rows, control_metrics, control_targets, sample_eval_controls
 from ikmo.skeleton import HUMANML3D
 from tests.test_eval_fixtures import class_motion
 
@@ -29,13 +23,21 @@ def test_control_metrics_equal_the_original_code_on_the_parity_vectors(parity) -
                 "loc_err_50": rows[:, 3].mean(), "avg_err": rows[:, 4].mean()}
     for k, v in expected.items():
         assert got[k] == pytest.approx(v, abs=1e-6), k
-    assert foot_skating(parity["skate_joints"], [196] * len(rows)) == pytest.approx(parity["skate_ratio"].mean(), abs=1e-9)
+    skating = kinematics.skating_ratio(parity["skate_joints"], np.array([196] * len(rows)))
+    assert float(np.mean(skating)) == pytest.approx(parity["skate_ratio"].mean(), abs=1e-9)
 
 
 def test_aggregation_leaves_out_uncontrolled_sequences() -> None:
     rows = np.array([[1, 1, 0.5, 0.25, 0.3], [np.nan] * 5, [0, 0, 0.0, 0.0, 0.1]])
     got = aggregate_rows(rows)
     assert got["traj_err_50"] == 0.5 and got["loc_err_50"] == 0.125 and got["avg_err"] == pytest.approx(0.2)
+
+
+def evaluate_controls(joints: np.ndarray, lengths: list[int], truth, skeleton) -> dict[str, float]:
+    """The per-motion metrics of ``joints`` (also the reference), averaged over the motions."""
+    per = records.measure(joints, joints, lengths, truth, skeleton)
+    with np.errstate(invalid="ignore"):
+        return {k: float(np.nanmean(v)) for k, v in per.items()}
 
 
 def _real(n: int = 3, frames: int = 60) -> tuple[np.ndarray, list[int]]:
@@ -47,7 +49,7 @@ def _real(n: int = 3, frames: int = 60) -> tuple[np.ndarray, list[int]]:
     return joints, lengths
 
 
-@pytest.mark.parametrize("level", ["1", "2", "5", "25%", "100%"])
+@pytest.mark.parametrize("level", ["1", "2", "5", "25%", "100%", "every10"])
 def test_eval_controls_follow_the_sparsity_level(level: str) -> None:
     joints, lengths = _real()
     ec = sample_eval_controls(joints, lengths, level, torch.Generator().manual_seed(3))
@@ -59,6 +61,10 @@ def test_eval_controls_follow_the_sparsity_level(level: str) -> None:
         np.testing.assert_array_equal(ec.truth.traj[i][tm].numpy(), joints[i][tm.numpy(), 0])
         pm = ec.truth.pose_mask[i]
         np.testing.assert_array_equal(ec.truth.poses[i][pm].numpy(), joints[i][pm.numpy()])
+    if level == "every10":  # both controls on frames 0, 10, 20, ...
+        for i, n in enumerate(lengths):
+            assert ec.given.traj_mask[i].nonzero().flatten().tolist() == list(range(0, n, 10))
+            assert torch.equal(ec.given.pose_mask[i], ec.given.traj_mask[i])
     again = sample_eval_controls(joints, lengths, level, torch.Generator().manual_seed(3))
     assert torch.equal(again.given.traj_mask, ec.given.traj_mask) and torch.equal(again.given.pose_mask, ec.given.pose_mask)
 
@@ -102,20 +108,3 @@ def test_real_motions_score_zero_and_offsets_show_where_they_are_counted() -> No
     bent = moved.copy()
     bent[:, :, 20] += np.array([0, 0.1, 0], dtype=np.float32)
     assert evaluate_controls(bent, lengths, ec.truth, HUMANML3D)["pose_dist"] == pytest.approx(0.1 / 22, abs=1e-5)
-
-
-def test_keyframe_jerk_sees_a_pose_popped_into_place() -> None:
-    t = np.arange(40, dtype=np.float64)
-    smooth = np.zeros((1, 40, 22, 3))
-    smooth[0, :, :, 0] = 0.02 * t[:, None]  # constant velocity: no second difference
-    popped = smooth.copy()
-    popped[0, 20, 5:, 1] += 0.3  # the limbs jump to a keyframe for one frame
-    mask = np.zeros((1, 40), dtype=bool)
-    mask[0, 20] = True
-    assert keyframe_jerk(smooth, [40], mask, HUMANML3D) == pytest.approx(0.0, abs=1e-9)
-    # At the popped frame 17 of 22 joints move by 0.3 and back: second difference 0.6 each.
-    assert keyframe_jerk(popped, [40], mask, HUMANML3D) == pytest.approx(0.6 * 17 / 22)
-    assert np.isnan(keyframe_jerk(popped, [40], np.zeros((1, 40), dtype=bool), HUMANML3D))
-    mask_outside = np.zeros((1, 40), dtype=bool)
-    mask_outside[0, 30] = True
-    assert np.isnan(keyframe_jerk(popped, [30], mask_outside, HUMANML3D))  # frame 30 is past the length

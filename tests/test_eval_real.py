@@ -58,7 +58,7 @@ def test_quick_evaluation_of_the_default_model(prepared, real_evaluator, tmp_pat
 
     if not (default_checkpoint_path() / "config.json").is_file():
         pytest.skip(f"needs the shipped default model at {default_checkpoint_path()}")
-    proto = PROTOCOLS["cpu"].with_overrides(motions=4, first=True, levels=("1", "25%"), mm_level="1")
+    proto = PROTOCOLS["quick"].with_overrides(motions=4, first=True, levels=("1", "25%"), mm_level="1")
     res = evaluate(None, None, select_methods(["none", "no-optimization"], False), proto, real_evaluator, progress=False)
     paths = write_results(res, tmp_path)
     assert all(p.is_file() for p in paths.values())

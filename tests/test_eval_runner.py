@@ -91,41 +91,52 @@ def test_cli_eval_writes_every_file_and_the_paper_tables(data, model, evaluator_
     from ikmo.cli import app
 
     out = tmp_path / "out"
-    args = ["eval", "--data", str(data), "--model", str(model), "--evaluator", str(evaluator_dir), "--limit", "3",
-            "--rotations", "--replications", "2", "--steps", "2", "--out", str(out), "--quiet"]
+    args = ["eval", "--data", str(data), "--model", str(model), "--evaluator", str(evaluator_dir), "--motions", "4",
+            "--rotations", "--seeds", "2", "--steps", "2", "--out", str(out), "--quiet"]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
-    for name in ("results.json", "results.csv", "results.md", "control_errors.png", "quality.png"):
+    assert "done in" in result.output and "min)" in result.output
+    for name in ("results.json", "results.csv", "results.md", "per_motion.npz", "control_errors.png", "quality.png", "realism.png"):
         assert (out / name).stat().st_size > 200, name
     res = json.loads((out / "results.json").read_text())
-    assert res["data"]["evaluated_items"] == 3 and res["protocol"]["first"] and res["protocol"]["replications"] == 2
+    assert res["data"]["evaluated_items"] == 4 and not res["protocol"]["first"] and res["protocol"]["seeds"] == 2
+    assert res["data"]["takes"] == 4  # at most one item per take
     methods = {r["method"] for r in res["rows"]}
-    assert methods == {"real", "ours", "no-optimization", "no-controlnet", "no-foot-plant", "single-mechanism", "ours+rot",
-                       "no-rotation", "no-rotation+rot"}
+    keys = {"ours", "no-optimization", "no-controlnet", "single-mechanism", "ours+rot", "no-rotation", "no-rotation+rot"}
+    assert methods == {"real", "interpolation", *keys, *(f"{k}@raw" for k in keys)}
     levels = {r["level"] for r in res["rows"]}
-    assert levels == {"1", "2", "5", "25%", "100%", "mean"}
+    assert levels == {"5", "every10", "25%", "mean"}
     ours = next(r for r in res["rows"] if r["method"] == "ours" and r["level"] == "mean")["metrics"]
     assert len(ours["traj_err_50"]["values"]) == 2 and ours["traj_err_50"]["ci95"] is not None
     assert ours["multimodality"]["mean"] > 0
-    assert 0 <= ours["skating_ratio_cleaned"]["mean"] <= ours["skating_ratio"]["mean"] + 0.05
+    for k in ("kid", "jerk", "foot_penetration", "foot_float", "bone_cv", "keyframe_jerk", "inbetween_error_local"):
+        assert ours[k]["mean"] is not None, k
     real = next(r for r in res["rows"] if r["method"] == "real" and r["level"] == "mean")["metrics"]
     assert real["avg_err"]["mean"] == pytest.approx(0, abs=1e-6) and real["pose_dist"]["mean"] == pytest.approx(0, abs=1e-6)
+    assert real["inbetween_error"]["mean"] == pytest.approx(0, abs=1e-6) and real["bone_cv"]["mean"] < 1e-5
+    assert {c["b"] for c in res["comparisons"]} >= {"no-optimization", "ours@raw", "interpolation", "real"}
+    assert all(0 <= c["p_holm"] <= 1 and c["p_holm"] >= c["p"] for c in res["comparisons"])
+    assert set(res["sanity"]["r_precision_top3"]) == {"real", "shuffled", "chance"}
     md = (out / "results.md").read_text()
-    for title in ("Table 1", "Table 3", "Table 4", "Table 5", "Claims of the paper", "Per sparsity level", "ikmo eval --data"):
+    for title in ("What users receive", "Realism and in-betweening", "In-betweening", "Findings", "Sanity rows", "Noise floor",
+                  "sampler's output", "Per source", "Table 1", "Table 4", "Table 5", "Claims of the paper", "ikmo eval --data"):
         assert title in md, title
     assert " ± " in md
     csv_lines = (out / "results.csv").read_text().splitlines()
-    assert len(csv_lines) == 1 + 9 * 6 and csv_lines[0].startswith("method,label,condition")
+    assert len(csv_lines) == 1 + (2 + 2 * len(keys)) * 4 and csv_lines[0].startswith("method,label,condition")
     tables = CliRunner().invoke(app, ["eval", "--table", "paper", "--results", str(out), "--results", str(out / "results.json")])
     assert tables.exit_code == 0, tables.output
     text = (out / "paper_tables.md").read_text()
     assert "Table 5" in text and "[final]" in text  # two results files: one row per model
+    same = CliRunner().invoke(app, ["eval", "compare", str(out), str(out)])
+    assert same.exit_code == 0, same.output
+    assert "within noise" in same.output and "finding" not in same.output.replace("within noise", "")
 
 
 def test_a_missing_variant_is_skipped_with_the_reason(data, model, evaluator, tmp_path) -> None:
     bare = tmp_path / "bare"
     shutil.copytree(model, bare, ignore=shutil.ignore_patterns("variants"))
-    proto = EvalProtocol(name="t", motions=3, levels=("1",), steps=2, guidance=FAST, mm_motions=0, mm_level="1")
+    proto = EvalProtocol(name="t", motions=3, levels=("1",), seeds=1, steps=2, guidance=FAST, mm_motions=0, mm_level="1")
     res = evaluate(bare, data, select_methods(["none", "single-mechanism"], rotations=True), proto, evaluator, progress=False,
                    log=lambda m: None)
     assert {s["method"] for s in res["skipped"]} == {"single-mechanism", "no-rotation", "no-rotation+rot"}
@@ -137,9 +148,61 @@ def test_a_missing_variant_is_skipped_with_the_reason(data, model, evaluator, tm
 
 
 def test_the_same_protocol_gives_the_same_numbers(data, model, evaluator) -> None:
-    proto = EvalProtocol(name="t", motions=3, levels=("5",), steps=2, guidance=FAST, mm_motions=0, mm_level="5", seed=3)
+    proto = EvalProtocol(name="t", motions=3, levels=("5",), seeds=1, steps=2, guidance=FAST, mm_motions=0, mm_level="5", seed=3)
     runs = [evaluate(model, data, select_methods(["none"], False), proto, evaluator, progress=False) for _ in range(2)]
     assert [r["metrics"] for r in runs[0]["rows"]] == [r["metrics"] for r in runs[1]["rows"]]
+
+
+def test_paired_noise_makes_identical_methods_differ_by_exactly_zero(data, model, evaluator) -> None:
+    """Two methods with the same settings see the same windows, control frames and initial noise
+    per motion and seed; a different batch size changes nothing either."""
+    from dataclasses import replace
+
+    from ikmo.eval.protocol import OURS
+
+    twin = replace(OURS, key="twin", label="Ours, again")
+    proto = EvalProtocol(name="t", motions=4, levels=("5", "every10"), seeds=2, steps=2, guidance=FAST, mm_motions=0,
+                         mm_level="5", batch_size=3)
+    res = evaluate(model, data, [OURS, twin], proto, evaluator, progress=False)
+    a, b = res["_per_motion"]["ours"], res["_per_motion"]["twin"]
+    assert np.array_equal(a["emb"], b["emb"])
+    for k in ("avg_err", "jerk", "inbetween_error_local"):
+        assert np.array_equal(a[k], b[k], equal_nan=True), k
+    versus = [c for c in res["comparisons"] if c["b"] == "twin"]
+    assert versus and all(c["difference"] == 0.0 and not c["finding"] for c in versus)
+    rebatched = evaluate(model, data, [OURS], replace(proto, batch_size=8), evaluator, progress=False)
+    np.testing.assert_allclose(rebatched["_per_motion"]["ours"]["emb"], a["emb"], rtol=0, atol=1e-5)
+
+
+def test_an_interrupted_run_resumes_from_its_shards(data, model, evaluator, tmp_path) -> None:
+    """A run stopped after its first shard picks up the finished shards and gives the numbers of
+    an uninterrupted run."""
+    import ikmo.eval.runner as runner
+
+    proto = EvalProtocol(name="t", motions=4, levels=("5",), seeds=2, steps=2, guidance=FAST, mm_motions=0, mm_level="5",
+                         batch_size=2)
+    methods = select_methods(["none"], False)
+    whole = evaluate(model, data, methods, proto, evaluator, progress=False)
+    original = runner.generate_shard
+    calls = {"n": 0}
+
+    def stop_after_one(*a, **kw):
+        if calls["n"] == 1:
+            raise KeyboardInterrupt
+        calls["n"] += 1
+        return original(*a, **kw)
+
+    runner.generate_shard = stop_after_one
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            evaluate(model, data, methods, proto, evaluator, progress=False, work_dir=tmp_path / "shards")
+    finally:
+        runner.generate_shard = original
+    notes = []
+    resumed = evaluate(model, data, methods, proto, evaluator, progress=False, work_dir=tmp_path / "shards", log=notes.append)
+    assert resumed["timing"]["resumed_shards"] == 1 and any("resumed" in n for n in notes)
+    assert resumed["timing"]["uninterrupted_seconds"] > resumed["timing"]["total_seconds"]
+    assert [r["metrics"] for r in resumed["rows"]] == [r["metrics"] for r in whole["rows"]]
 
 
 def test_inputs_that_do_not_fit_get_clear_errors(data, model, evaluator, tmp_path) -> None:
@@ -154,7 +217,7 @@ def test_inputs_that_do_not_fit_get_clear_errors(data, model, evaluator, tmp_pat
     np.save(kit / "Std.npy", np.ones(251, dtype=np.float32))
     for split in ("train", "test"):
         (kit / f"{split}.txt").write_text("k0\nk1\nk2\n")
-    proto = EvalProtocol(name="t", motions=2, levels=("1",), steps=2, mm_motions=0, mm_level="1")
+    proto = EvalProtocol(name="t", motions=2, levels=("1",), seeds=1, steps=2, mm_motions=0, mm_level="1")
     with pytest.raises(CheckpointError, match=r"263-dim features \(humanml3d\), but .*Mean\.npy says the data has 251-dim"):
         evaluate(model, kit, select_methods(["none"], False), proto, evaluator, progress=False)
     base = model.parent.parent / "base" / "final"
@@ -162,3 +225,82 @@ def test_inputs_that_do_not_fit_get_clear_errors(data, model, evaluator, tmp_pat
         evaluate(base, data, select_methods(["none"], False), proto, evaluator, progress=False)
     with pytest.raises(CheckpointError, match="no checkpoint there"):
         evaluate(tmp_path / "nothing", data, select_methods(["none"], False), proto, evaluator, progress=False)
+
+
+def test_two_torchrun_ranks_give_the_numbers_of_one(data, model, evaluator_dir, tmp_path) -> None:
+    """``torchrun --nproc_per_node 2`` shares the shards out over two gloo ranks and rank 0
+    writes one result, equal to a one-rank run's."""
+    import os
+    import subprocess
+    import sys
+
+    args = ["eval", "--data", str(data), "--model", str(model), "--evaluator", str(evaluator_dir), "--quick", "--motions", "4",
+            "--ablation", "none", "--ablation", "no-optimization", "--steps", "2", "--threads", "1", "--quiet"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "RAYON_NUM_THREADS": "1"}  # the same arithmetic in both runs
+    for launcher, out in (([], "one"), (["-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2"], "two")):
+        cmd = [sys.executable, *launcher, "-m", "ikmo.cli", *args, "--out", str(tmp_path / out)]
+        done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+        assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    a = json.loads((tmp_path / "one" / "results.json").read_text())
+    b = json.loads((tmp_path / "two" / "results.json").read_text())
+    assert b["machine"]["ranks"] == 2 and a["machine"]["ranks"] == 1
+    assert [(r["method"], r["level"]) for r in a["rows"]] == [(r["method"], r["level"]) for r in b["rows"]]
+    for ra, rb in zip(a["rows"], b["rows"], strict=True):
+        for k, m in ra["metrics"].items():
+            if m["mean"] is not None:
+                assert rb["metrics"][k]["mean"] == pytest.approx(m["mean"], rel=1e-5, abs=1e-6), (ra["method"], k)
+    with np.load(tmp_path / "one" / "per_motion.npz") as za, np.load(tmp_path / "two" / "per_motion.npz") as zb:
+        assert sorted(za.files) == sorted(zb.files)
+        for k in za.files:
+            np.testing.assert_allclose(za[k], zb[k], rtol=1e-5, atol=1e-6, err_msg=k)
+
+
+def test_margins_come_from_real_halves_and_seed_spread(data, model, evaluator_dir, tmp_path) -> None:
+    from ikmo.cli import app
+
+    out = tmp_path / "run"
+    run = CliRunner().invoke(app, ["eval", "--data", str(data), "--model", str(model), "--evaluator", str(evaluator_dir),
+                                   "--motions", "4", "--seeds", "2", "--ablation", "none", "--steps", "2", "--out", str(out), "--quiet"])
+    assert run.exit_code == 0, run.output
+    target = tmp_path / "margins.json"
+    result = CliRunner().invoke(app, ["eval", "margins", "--data", str(data), "--evaluator", str(evaluator_dir), "--results", str(out),
+                                      "--splits", "6", "--out", str(target), "--quiet"])
+    assert result.exit_code == 0, result.output
+    doc = json.loads(target.read_text())
+    assert doc["format"] == "ikmo-eval-margins" and doc["splits"] == 6
+    for k in ("fid", "kid", "diversity", "r_precision_top3", "jerk", "bone_cv"):
+        assert doc["metrics"][k]["margin"] >= 0 and "real_vs_real" in doc["metrics"][k], k
+    assert doc["metrics"]["avg_err"]["from"] == "seeds"  # a control error has no real-vs-real value
+    assert doc["real_vs_real"]["fid"]["mean"] > 0 and np.isfinite(doc["real_vs_real"]["kid"]["mean"])
+    assert doc["metrics"]["bone_cv"]["real_vs_real"]["p95_abs_difference"] < 1e-5  # real skeletons are rigid
+
+
+def test_a_killed_full_run_resumes_to_the_numbers_of_an_uninterrupted_one(data, model, evaluator_dir, tmp_path) -> None:
+    """``ikmo eval --full`` killed (SIGKILL) after its first shard, then run again: it reuses the
+    finished shard and writes the numbers of a run that was never interrupted."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    args = ["-m", "ikmo.cli", "eval", "--full", "--data", str(data), "--model", str(model), "--evaluator", str(evaluator_dir),
+            "--motions", "4", "--ablation", "none", "--steps", "2", "--threads", "1", "--quiet"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "RAYON_NUM_THREADS": "1"}
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, *args, "--out", str(killed)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.time() + 300
+    while time.time() < deadline and not list((killed / "shards").glob("*/ours-*.npz")):
+        assert proc.poll() is None, proc.stderr.read().decode()[-2000:] if proc.stderr else ""
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (killed / "results.json").exists()
+    for out in (killed, tmp_path / "whole"):
+        done = subprocess.run([sys.executable, *args, "--out", str(out)], env=env, capture_output=True, text=True, timeout=600)
+        assert done.returncode == 0, done.stderr[-3000:]
+    a = json.loads((killed / "results.json").read_text())
+    b = json.loads((tmp_path / "whole" / "results.json").read_text())
+    assert a["timing"]["resumed_shards"] >= 1 and b["timing"]["resumed_shards"] == 0
+    assert a["protocol"]["name"] == "full" and a["protocol"]["levels"] == ["1", "2", "5", "25%", "100%", "every10"]
+    assert [r["metrics"] for r in a["rows"]] == [r["metrics"] for r in b["rows"]]

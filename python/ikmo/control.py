@@ -116,14 +116,33 @@ class Controls:
         )
 
 
+def level_stride(level: str | int) -> int | None:
+    """``N`` for a regular level ``"everyN"`` (frames 0, N, 2N, …: the in-betweening
+    benchmarks' keyframe spacing), else ``None`` (frames drawn at random)."""
+    text = str(level).strip()
+    if not text.startswith("every"):
+        return None
+    try:
+        n = int(text[5:])
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise ValueError(f"sparsity level: expected 'everyN' with a whole N >= 1, got {level!r}")
+    return n
+
+
 def frames_for_level(level: str | int, length: int) -> int:
     """How many of ``length`` frames a sparsity level controls: ``"5"`` is five frames,
-    ``"25%"`` a quarter of them (49 of 196, as the paper), at least one, at most all."""
+    ``"25%"`` a quarter of them (49 of 196, as the paper), ``"every10"`` every tenth frame
+    from the first; at least one, at most all."""
+    stride = level_stride(level)
+    if stride is not None:
+        return len(range(0, length, stride))
     text = str(level).strip()
     try:
         n = round(float(text[:-1]) / 100 * length) if text.endswith("%") else int(text)
     except ValueError:
-        raise ValueError(f"sparsity level: expected a frame count like '5' or a share like '25%', got {level!r}") from None
+        raise ValueError(f"sparsity level: expected a frame count like '5', a share like '25%' or 'every10', got {level!r}") from None
     return max(1, min(n, length))
 
 

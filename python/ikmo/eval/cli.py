@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import shlex
-from dataclasses import replace
 from pathlib import Path
 
 import typer
@@ -21,28 +20,35 @@ def eval_cmd(
     data: Path | None = typer.Option(None, "--data", help="HumanML3D-style folder (default: the data the model was trained on)."),
     model: Path | None = typer.Option(None, "--model", help="Checkpoint folder (default: the shipped default model)."),
     ablation: list[str] = typer.Option(
-        [], "--ablation", help="none, no-optimization, no-controlnet, no-foot-plant or single-mechanism; repeat for several (default: all)."
+        [], "--ablation", help="none, no-optimization, no-controlnet, no-foot-plant or single-mechanism; repeat for several "
+        "(default: ours, no-optimization, no-controlnet, single-mechanism)."
     ),
     rotations: bool = typer.Option(False, "--rotations/--no-rotations", help="Add the rotation study (rotated eval poses; the no-rotation variant)."),
-    replications: int | None = typer.Option(None, "--replications", help="Repeat with new seeds; tables show mean ± 95 % interval."),
+    protocol: str = typer.Option("default", "--protocol", help="default (≤ 60 min on 2 cores), quick (≤ 5 min), full (every test motion) or paper."),
+    quick: bool = typer.Option(False, "--quick", help="The quick protocol (a development check)."),
+    full: bool = typer.Option(False, "--full", help="The full protocol: every test motion; rerun the same command to resume."),
+    seeds: int | None = typer.Option(None, "--seeds", help="Paired seeds (windows, control frames and noise drawn anew per seed)."),
     limit: int | None = typer.Option(None, "--limit", help="Evaluate the first N test motions (a quick check; every file is still written)."),
-    motions: int | None = typer.Option(None, "--motions", help="Test motions per level, spread over the split (0: all)."),
-    protocol: str = typer.Option("cpu", "--protocol", help="cpu (fits 30 minutes on 2 cores) or paper (the field's full protocol)."),
+    motions: int | None = typer.Option(None, "--motions", help="Test motions per level, stratified by source, one per take (0: all)."),
     steps: int | None = typer.Option(None, "--steps", help="Sampling steps (overrides the protocol)."),
-    out: Path | None = typer.Option(None, "--out", "-o", help="Folder for results.json/csv/md and the plots (default: eval-results/<model>)."),
+    out: Path | None = typer.Option(None, "--out", "-o", help="Folder for results.json/csv/md, the plots and the kept shards (default: eval-results/<model>)."),
+    fresh: bool = typer.Option(False, "--fresh", help="Discard kept shards of an earlier run with the same settings."),
     evaluator: Path | None = typer.Option(None, "--evaluator", help="Evaluator folder from `ikmo train evaluator` (default: found by dataset)."),
     t2m_evaluator: Path | None = typer.Option(None, "--t2m-evaluator", help="The original T2M evaluator: finest.tar or its checkpoints/<dataset> folder."),
     glove: Path | None = typer.Option(None, "--glove", help="Folder with the GloVe files (our_vab_data.npy, our_vab_words.pkl, our_vab_idx.pkl)."),
     t2m_stats: Path | None = typer.Option(None, "--t2m-stats", help="Folder with t2m_mean.npy/t2m_std.npy (kit_* for KIT) for --t2m-evaluator."),
     seed: int | None = typer.Option(None, "--seed"),
-    device: str = typer.Option("cpu", "--device", help="Where the model runs (cpu, cuda)."),
+    device: str = typer.Option("cpu", "--device", help="Where the model runs (cpu, cuda; under torchrun each rank takes its own GPU)."),
     threads: int | None = typer.Option(None, "--threads", help="torch threads (1 is faster while another job uses the cores)."),
     table: str | None = typer.Option(None, "--table", help="paper: assemble the paper's Tables 1, 3, 4, 5 from results files and stop."),
     results: list[Path] = typer.Option([], "--results", help="results.json files or folders for --table (repeat; default: --out)."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
-    """Evaluate a checkpoint on a test split: FID, R-precision, diversity, multimodality, foot skating,
-    control errors and Pose Dist at every sparsity level, for the model and its ablations."""
+    """Evaluate a checkpoint on a test split: FID, KID, R-precision, diversity, control errors,
+    realism and in-betweening for the model and its ablations, with paired intervals and the
+    noise margins; `ikmo eval margins` and `ikmo eval compare` are its subcommands."""
+    if ctx.invoked_subcommand is not None:
+        return
     from rich.console import Console
 
     from ikmo.errors import IkmoError
@@ -55,34 +61,125 @@ def eval_cmd(
             return
         import torch
 
+        from ikmo.eval.distributed import from_environment
         from ikmo.eval.evaluator import load_t2m
-        from ikmo.eval.protocol import PROTOCOLS, select_methods
+        from ikmo.eval.protocol import select_methods
 
         if threads:
             torch.set_num_threads(threads)
         from ikmo.eval.report import write_results
         from ikmo.eval.runner import evaluate
 
-        if protocol not in PROTOCOLS:
-            raise typer.BadParameter(f"--protocol: expected one of {', '.join(PROTOCOLS)}, got {protocol!r}")
-        proto = PROTOCOLS[protocol].with_overrides(replications=replications, steps=steps, seed=seed)
-        if motions is not None:
-            proto = replace(proto, motions=motions if motions > 0 else None)
-        if limit is not None:
-            proto = proto.with_overrides(motions=limit, first=True)
+        proto = _protocol(protocol, quick, full, seeds=seeds, steps=steps, seed=seed, motions=motions, limit=limit)
         methods = select_methods(ablation, rotations)
+        ranks, device = from_environment(device)
         ev = load_t2m(t2m_evaluator, glove_dir=glove, stats_dir=t2m_stats) if t2m_evaluator is not None else None
-        res = evaluate(model, data, methods, proto, ev, evaluator_path=evaluator, glove_dir=glove, device=device,
-                       progress=not quiet, log=lambda m: console.print(f"[yellow]{m}[/]", highlight=False))
-        res["command"] = _command_line(ctx)
         folder = out or default_out
+        if fresh and ranks.is_main:
+            import shutil
+
+            shutil.rmtree(folder / "shards", ignore_errors=True)
+        log = (lambda m: console.print(f"[yellow]{m}[/]", highlight=False)) if ranks.is_main else (lambda m: None)
+        res = evaluate(model, data, methods, proto, ev, evaluator_path=evaluator, glove_dir=glove, device=device,
+                       progress=not quiet, log=log, work_dir=folder / "shards", ranks=ranks)
+        if res is None:  # another rank writes the results
+            return
+        res["command"] = _command_line(ctx)
         paths = write_results(res, folder)
     except (IkmoError, ValueError) as e:
         _fail(e)
-    from ikmo.eval.tables import paper_tables
+    from ikmo.eval.report import summary_text
 
-    console.print(paper_tables([res]), markup=False, highlight=False)
-    console.print(f"[bold green]done[/] in {res['timing']['total_seconds']:.0f} s: " + ", ".join(str(p) for p in paths.values()))
+    console.print(summary_text(res), markup=False, highlight=False)
+    timing = res["timing"]
+    secs = timing["total_seconds"]
+    again = ""
+    if timing.get("resumed_shards"):
+        again = f"; with the {timing['resumed_shards']} reused shard(s) an uninterrupted run takes {timing['uninterrupted_seconds'] / 60:.1f} min"
+    console.print(f"[bold green]done[/] in {secs:.0f} s ({secs / 60:.1f} min{again}): " + ", ".join(str(p) for p in paths.values()))
+
+
+def _protocol(name: str, quick: bool, full: bool, **overrides):
+    from dataclasses import replace
+
+    from ikmo.eval.protocol import PROTOCOLS
+
+    if quick and full:
+        raise typer.BadParameter("--quick and --full: choose one")
+    name = "quick" if quick else "full" if full else name
+    if name not in PROTOCOLS:
+        raise typer.BadParameter(f"--protocol: expected one of {', '.join(PROTOCOLS)}, got {name!r}")
+    motions, limit = overrides.pop("motions"), overrides.pop("limit")
+    proto = PROTOCOLS[name].with_overrides(**overrides)
+    if motions is not None:
+        proto = replace(proto, motions=motions if motions > 0 else None)
+    if limit is not None:
+        proto = proto.with_overrides(motions=limit, first=True)
+    return proto
+
+
+def margins_cmd(
+    results_dir: Path | None = typer.Option(None, "--results", help="A default run's folder: its seed-to-seed spread joins the margins."),
+    data: Path | None = typer.Option(None, "--data", help="HumanML3D-style folder (default: the prepared corpus)."),
+    evaluator: Path | None = typer.Option(None, "--evaluator", help="Evaluator folder (default: found by dataset)."),
+    splits: int = typer.Option(200, "--splits", help="Random take-disjoint cuts of the test split."),
+    out: Path | None = typer.Option(None, "--out", "-o", help="Where to write (default: the committed python/ikmo/eval/margins.json)."),
+    quiet: bool = typer.Option(False, "--quiet"),
+) -> None:
+    """Measure the default protocol's noise floor (real vs real halves, seed-to-seed spread) and
+    write the margins file that the report judges differences against."""
+    from rich.console import Console
+
+    from ikmo.errors import IkmoError
+    from ikmo.eval import margins as mg
+    from ikmo.eval import stats
+    from ikmo.eval.evaluator import dataset_fingerprint, find_evaluator
+    from ikmo.eval.protocol import PROTOCOLS
+    from ikmo.eval.runner import reference_embeddings
+    from ikmo.eval.tables import load_results
+    from ikmo.paths import cache_dir
+
+    console = Console()
+    try:
+        res = load_results(results_dir) if results_dir is not None else None
+        folder = Path(data) if data is not None else Path(res["data"]["root"]) if res and res["data"].get("root") else cache_dir() / "data" / "open+bandai2"
+        ev = find_evaluator(folder, evaluator)
+        proto = PROTOCOLS["default"]
+        if res is not None and res["evaluator"]["identity"] != ev.identity:
+            raise ValueError(f"{results_dir}: that run used evaluator {res['evaluator']['identity']}, this is {ev.identity}")
+        emb, _ = reference_embeddings(ev, folder, dataset_fingerprint(folder), proto.seed + 7777, not quiet)
+        doc = mg.build(ev, folder, proto, splits, res, stats.Reference(emb), progress=not quiet)
+        path = mg.write(doc, out or mg.MARGINS_FILE)
+        if res is not None and results_dir is not None:  # the run's report now uses these margins
+            from ikmo.eval.report import rejudge, write_results
+
+            write_results(rejudge(res, {**doc, "_path": str(path)}), Path(res["_path"]).parent)
+    except (IkmoError, ValueError, OSError) as e:
+        _fail(e)
+    for name, m in doc["metrics"].items():
+        console.print(f"{name:24s} {m['margin']:.5g}  ({m['from']})", highlight=False)
+    rvr = doc["real_vs_real"]
+    console.print(f"real vs real (two halves of {doc['motions_per_half']}): FID {rvr['fid']['mean']:.3f}, KID {rvr['kid']['mean']:.4f}")
+    console.print(f"[bold green]written[/] {path}")
+
+
+def compare_cmd(
+    a: Path = typer.Argument(..., help="Results folder A (from `ikmo eval`)."),
+    b: Path = typer.Argument(..., help="Results folder B: the same protocol, motions and seeds."),
+    row: str = typer.Option("ours", "--row", help="Which row of each run to compare (ours, no-controlnet, ours@raw, ...)."),
+) -> None:
+    """Paired comparison of one row of two runs (two checkpoints, or two builds): per-metric
+    difference, 95 % bootstrap interval, Holm-adjusted p and the margin verdict."""
+    from rich.console import Console
+
+    from ikmo.errors import IkmoError
+    from ikmo.eval.compare import compare_runs, render
+
+    try:
+        found = compare_runs(a, b, row)
+    except (IkmoError, ValueError) as e:
+        _fail(e)
+    Console().print(render(found, a, b, row), markup=False, highlight=False)
 
 
 def _command_line(ctx: typer.Context) -> str:
@@ -156,4 +253,8 @@ def register(app: typer.Typer) -> None:
     from ikmo.train.cli import train_app
 
     train_app.command("evaluator")(train_evaluator_cmd)
-    app.command("eval")(eval_cmd)
+    eval_app = typer.Typer(invoke_without_command=True, add_completion=False, pretty_exceptions_enable=False)
+    eval_app.callback()(eval_cmd)
+    eval_app.command("margins")(margins_cmd)
+    eval_app.command("compare")(compare_cmd)
+    app.add_typer(eval_app, name="eval")

@@ -3,6 +3,7 @@
 **Signals.** At a sparsity level (1, 2, 5 frames, 25 % or 100 % of a motion's frames) the
 pelvis trajectory and the keyframe poses each get that many frames, drawn independently and
 uniformly from the motion's frames by a seeded generator (the paper's random timestamps).
+At ``everyN`` both get every N-th frame from the first (the in-betweening setting).
 Targets are the real motion's recovered joints. For the rotation study each keyframe pose is
 rotated about its pelvis by a random axis and an angle uniform in ±``rotate_degrees``.
 
@@ -28,9 +29,8 @@ import numpy as np
 import torch
 
 from ikmo import kinematics
-from ikmo.control import Controls, frames_for_level, random_rotation_matrices, rotate_poses
+from ikmo.control import Controls, frames_for_level, level_stride, random_rotation_matrices, rotate_poses
 from ikmo.errors import ShapeError
-from ikmo.postprocess import fix_foot_skating
 from ikmo.skeleton import Skeleton
 
 #: Names of the rows ``ikmo.kinematics.control_errors`` returns, in order.
@@ -77,7 +77,12 @@ def sample_eval_controls(
         raise ShapeError(f"lengths: expected {b} values in 1..{t}, got {lengths}")
     traj_mask = torch.zeros(b, t, dtype=torch.bool)
     pose_mask = torch.zeros(b, t, dtype=torch.bool)
+    stride = level_stride(level)
     for i, n in enumerate(lengths):
+        if stride is not None:  # both controls on the same regular frames (in-betweening)
+            traj_mask[i, 0:n:stride] = True
+            pose_mask[i, 0:n:stride] = True
+            continue
         count = frames_for_level(level, n)
         traj_mask[i] = _frames(n, count, t, generator)
         pose_mask[i] = _frames(n, count, t, generator)
@@ -124,51 +129,3 @@ def control_metrics(joints: np.ndarray, hint: np.ndarray, mask: np.ndarray, skel
     """Traj.err / Loc.err (20 and 50 cm) and Avg.err (m) of ``joints`` against ``hint`` where
     ``mask`` marks the controlled joint-frames."""
     return aggregate_rows(kinematics.control_errors(joints, hint, mask, skeleton=skeleton))
-
-
-def foot_skating(joints: np.ndarray, lengths: list[int] | np.ndarray, skeleton: Skeleton | str | None = None) -> float:
-    """The mean foot-skating ratio of the sequences."""
-    return float(np.mean(kinematics.skating_ratio(joints, np.asarray(lengths), skeleton=skeleton)))
-
-
-def cleaned_foot_skating(joints: np.ndarray, features: list[np.ndarray], lengths: list[int], skeleton: Skeleton) -> float:
-    """The foot-skating ratio after ``ikmo generate``'s foot clean-up (what users get by
-    default), from the joints and the model's predicted contact labels; NaN off HumanML3D."""
-    if skeleton.name != "humanml3d":
-        return float("nan")
-    fixed = np.array(joints, copy=True)
-    for k, (f, n) in enumerate(zip(features, lengths, strict=True)):
-        fixed[k, :n] = fix_foot_skating(joints[k, :n], f[:n, skeleton.slices.contacts])
-    return foot_skating(fixed, lengths, skeleton)
-
-
-def keyframe_jerk(joints: np.ndarray, lengths: list[int] | np.ndarray, pose_mask: np.ndarray, skeleton: Skeleton) -> float:
-    """Mean joint second difference ``‖p(t+1) − 2p(t) + p(t−1)‖`` (m/frame², all joints) at the
-    pose-controlled frames inside each motion: how hard reaching a keyframe jerks the body.
-    Guidance that pops a pose into place at one frame shows up here; the real motions' value
-    on the same frames sets the scale. NaN without such frames."""
-    unit = float(skeleton.units_per_metre)
-    vals = []
-    for b, n in enumerate(int(v) for v in lengths):
-        on = np.asarray(pose_mask[b, 1 : n - 1], dtype=bool)
-        if n < 3 or not on.any():
-            continue
-        p = np.asarray(joints[b, :n], dtype=np.float64) / unit
-        acc = np.linalg.norm(p[2:] - 2 * p[1:-1] + p[:-2], axis=-1).mean(-1)  # [n-2]
-        vals.append(acc[on])
-    return float(np.concatenate(vals).mean()) if vals else float("nan")
-
-
-def evaluate_controls(joints: np.ndarray, lengths: list[int], truth: Controls, skeleton: Skeleton) -> dict[str, float]:
-    """Every control metric of generated ``joints [B, T, J, 3]`` against the real targets."""
-    hint, mask = control_targets(joints, truth)
-    out = control_metrics(joints, hint, mask, skeleton)
-    pelvis = np.zeros_like(mask)
-    pelvis[:, :, 0] = truth.traj_mask.numpy()
-    pel = control_metrics(joints, hint, pelvis, skeleton)
-    out.update({f"pelvis_{k}": v for k, v in pel.items() if k in ("traj_err_50", "loc_err_50", "avg_err")})
-    pd = np.asarray(kinematics.pose_dist(joints, truth.poses.numpy(), truth.pose_mask.numpy(), skeleton=skeleton), dtype=np.float64)
-    out["pose_dist"] = float(np.nanmean(pd)) if np.isfinite(pd).any() else float("nan")
-    out["skating_ratio"] = foot_skating(joints, lengths, skeleton)
-    out["keyframe_jerk"] = keyframe_jerk(joints, lengths, truth.pose_mask.numpy(), skeleton)
-    return out

@@ -1,17 +1,21 @@
-"""What an evaluation runs: the protocol (how many motions, steps, replications, seeds) and
-the methods (the full model, its ablations, the rotation study).
+"""What an evaluation runs: the protocol (how many motions, levels, seeds, steps) and the
+methods (the full model, its ablations, the rotation study).
 
-Two protocols are named:
+Four protocols are named:
 
-* ``paper`` — the field's: up to 1000 test motions per replication, 20 replications, the full
-  1000-step chain, multimodality over 100 texts × 30 samples. Hours on a GPU.
-* ``cpu`` — what fits a 2-core CPU in under 30 minutes for every method at all five levels
-  (``benchmarks/eval_throughput.py`` measures it): 32 test motions spread evenly over the
-  split (one R-precision batch per level), 10 sampling steps with the Motion Optimization
-  schedule of ``ikmo generate`` (a respaced step runs the iterations of every original step it
-  spans, and the final refinement is the same whatever the sampler), one replication,
-  multimodality over 4 texts × 4 samples of the full model. Everything it changes is recorded
-  in ``results.json``.
+* ``default`` — the instrument every model change is judged with; fits 60 minutes on a
+  2-core CPU for the four methods: 80 test motions per level, drawn stratified by source and
+  at most one per take, levels 5 frames, every 10th frame and 25 % (the in-betweening
+  settings; 1 frame is ambiguous), 3 seeds (paired: every method gets the same windows,
+  control frames and initial noise per seed), 10 sampling steps with the Motion Optimization
+  schedule of ``ikmo generate``.
+* ``quick`` — a development check in under 5 minutes: 16 motions, levels 5 and 25 %, 1 seed.
+* ``full`` — every test motion, the paper's five levels and every 10th frame, 3 seeds;
+  resumable (finished shards are kept).
+* ``paper`` — the field's protocol: every test motion, 20 seeds, the full 1000-step chain,
+  multimodality over 100 texts × 30 samples. Hours on a GPU (``torchrun`` shards it).
+
+Everything a protocol sets is recorded in ``results.json``.
 """
 
 from __future__ import annotations
@@ -26,24 +30,26 @@ from ikmo.control import SPARSITY_LEVELS
 class EvalProtocol:
     """Settings of one evaluation run."""
 
-    name: str = "cpu"
-    motions: int | None = 32  # test motions per replication (None: all); spread evenly over the split
+    name: str = "default"
+    motions: int | None = 80  # test motions per level (None: all); stratified by source, one per take
     first: bool = False  # take the first ``motions`` test motions instead (``--limit``)
-    levels: tuple[str, ...] = SPARSITY_LEVELS
-    replications: int = 1
+    levels: tuple[str, ...] = ("5", "every10", "25%")
+    seeds: int = 3  # paired seeds: windows, control frames and noise drawn anew per seed
     steps: int | None = 10  # sampling steps (None: the full chain)
     eta: float = 1.0
     guidance_scale: float = 2.5
     guidance: dict[str, Any] = field(default_factory=dict)  # GuidanceConfig overrides (none: what `ikmo generate` uses)
-    batch_size: int = 80  # motions per generate() call
+    batch_size: int = 40  # motions per shard (one generate() call)
     r_precision_batch: int = 32
     diversity_pairs: int = 300
     mm_motions: int = 4  # multimodality: texts (0: off)
     mm_repeats: int = 4  # samples per text
     mm_pairs: int = 10  # pairs per text (capped at the repeats)
-    mm_level: str = "1"
+    mm_level: str = "5"
     mm_methods: tuple[str, ...] = ("ours",)
     rotation_degrees: float = 15.0  # eval pose rotations (the rotation study)
+    bootstrap: int = 1000  # resamples of the motions for per-motion metrics' intervals and tests
+    bootstrap_sets: int = 200  # ... for FID, KID and diversity (each resample recomputes them)
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -51,10 +57,12 @@ class EvalProtocol:
 
         if self.motions is not None and self.motions < 2:
             raise ValueError(f"motions: need at least 2 test motions, got {self.motions}")
-        if self.replications < 1:
-            raise ValueError(f"replications: must be at least 1, got {self.replications}")
+        if self.seeds < 1:
+            raise ValueError(f"seeds: must be at least 1, got {self.seeds}")
         if self.batch_size < 1 or self.r_precision_batch < 2:
             raise ValueError("batch_size must be >= 1 and r_precision_batch >= 2")
+        if self.bootstrap < 10 or not 10 <= self.bootstrap_sets <= self.bootstrap:
+            raise ValueError(f"bootstrap: need 10 <= bootstrap_sets ({self.bootstrap_sets}) <= bootstrap ({self.bootstrap})")
         if not self.levels:
             raise ValueError("levels: need at least one sparsity level")
         for level in (*self.levels, self.mm_level):
@@ -86,9 +94,11 @@ class EvalProtocol:
 
 
 PROTOCOLS: dict[str, EvalProtocol] = {
-    "cpu": EvalProtocol(),
+    "default": EvalProtocol(),
+    "quick": EvalProtocol(name="quick", motions=16, levels=("5", "25%"), seeds=1, mm_motions=0, mm_level="5"),
+    "full": EvalProtocol(name="full", motions=None, levels=(*SPARSITY_LEVELS, "every10")),
     "paper": EvalProtocol(
-        name="paper", motions=1000, replications=20, steps=None, guidance={}, batch_size=32,
+        name="paper", motions=None, levels=SPARSITY_LEVELS, seeds=20, steps=None, guidance={}, batch_size=32,
         mm_motions=100, mm_repeats=30, mm_pairs=10,
     ),
 }
@@ -123,6 +133,8 @@ ABLATIONS: dict[str, Method] = {
     "single-mechanism": Method("single-mechanism", "Single mechanism (OmniControl-style)", variant="single", optimization="joints",
                                guidance={"min_variance": 0.01, "smooth_frames": 0.0, "final_iters": 500, "retry_rounds": 0}),
 }
+#: The methods of a default run: the full model, each mechanism alone, and OmniControl's.
+DEFAULT_ABLATIONS = ("none", "no-optimization", "no-controlnet", "single-mechanism")
 ROTATION_STUDY: tuple[Method, ...] = (
     Method("ours+rot", "Ours (w/ rotations)", eval_rotations=True),
     Method("no-rotation", "Ours (w/o rotations)", variant="no-rotation"),
@@ -132,10 +144,10 @@ ALL_METHODS: dict[str, Method] = {m.key: m for m in (*ABLATIONS.values(), *ROTAT
 
 
 def select_methods(ablations: list[str] | None, rotations: bool) -> list[Method]:
-    """The methods of a run: the named ablations (default: all four) plus, with
+    """The methods of a run: the named ablations (default: :data:`DEFAULT_ABLATIONS`) plus, with
     ``rotations``, the rotation study (the model trained without rotations, and both models
     under rotated evaluation poses)."""
-    names = list(ablations) if ablations else list(ABLATIONS)
+    names = list(ablations) if ablations else list(DEFAULT_ABLATIONS)
     unknown = [n for n in names if n not in ABLATIONS]
     if unknown:
         raise ValueError(f"--ablation: unknown {', '.join(unknown)}; choose from {', '.join(ABLATIONS)}")

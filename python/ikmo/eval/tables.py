@@ -1,8 +1,8 @@
 """Markdown tables in the paper's layout, built from ``results.json`` files, and a check of
 the paper's claims against the numbers.
 
-Tables (numbers are means over the sparsity levels, ± the 95 % interval over replications
-when there are several): 1 — comparison (FID, R-precision, Diversity, foot skating, control
+Tables (numbers are means over the sparsity levels and seeds, ± half the 95 % bootstrap
+interval over the motions): 1 — comparison (FID, R-precision, Diversity, foot skating, control
 errors); 3 — Pose Dist; 4 — ablation of the two stages; 5 — the rotation study. **Bold** is
 the best method in a column, *italic* the second (Real excluded; for → the value closest to
 Real's wins). Several results files (several checkpoints) give one row per model.
@@ -31,7 +31,6 @@ COLUMNS: dict[str, tuple[str, str, int]] = {
     "diversity": ("Diversity →", "real", 3),
     "multimodality": ("MModality ↑", "up", 3),
     "skating_ratio": ("Foot skating ratio ↓", "down", 4),
-    "skating_ratio_cleaned": ("Foot skating, cleaned ↓", "down", 4),
     "traj_err_50": ("Traj.err. (50 cm) ↓", "down", 4),
     "loc_err_50": ("Loc.err. (50 cm) ↓", "down", 4),
     "traj_err_20": ("Traj.err. (20 cm) ↓", "down", 4),
@@ -40,7 +39,14 @@ COLUMNS: dict[str, tuple[str, str, int]] = {
     "pose_dist": ("Pose Dist (m) ↓", "down", 4),
     "pelvis_traj_err_50": ("Pelvis Traj.err. (50 cm) ↓", "down", 4),
     "pelvis_avg_err": ("Pelvis Avg.err. (m) ↓", "down", 4),
-    "keyframe_jerk": ("Keyframe jerk (m/frame²) →", "real", 4),
+    "keyframe_jerk": ("Keyframe jerk (m/frame³) →", "real", 5),
+    "kid": ("KID ↓", "down", 4),
+    "jerk": ("Jerk (m/frame³) →", "real", 5),
+    "foot_penetration": ("Foot penetration (m) ↓", "down", 4),
+    "foot_float": ("Foot float (m) ↓", "down", 4),
+    "bone_cv": ("Bone-length CV ↓", "down", 4),
+    "inbetween_error": ("In-between error, global (m) ↓", "down", 4),
+    "inbetween_error_local": ("In-between error, pelvis-relative (m) ↓", "down", 4),
 }
 
 
@@ -152,7 +158,7 @@ TABLE3_KEYS = ["pose_dist"]
 TABLE4_KEYS = ["traj_err_50", "loc_err_50", "avg_err", "pose_dist", "skating_ratio"]
 TABLE5_KEYS = ["fid", "r_precision_top3", "diversity"]
 FULL_KEYS = ["fid", "r_precision_top1", "r_precision_top2", "r_precision_top3", "matching_score", "diversity",
-             "multimodality", "skating_ratio", "skating_ratio_cleaned", "traj_err_20", "traj_err_50", "loc_err_20", "loc_err_50", "avg_err",
+             "multimodality", "skating_ratio", "traj_err_20", "traj_err_50", "loc_err_20", "loc_err_50", "avg_err",
              "pose_dist", "pelvis_traj_err_50", "pelvis_avg_err", "keyframe_jerk"]
 LEVEL_KEYS = ["fid", "r_precision_top3", "skating_ratio", "traj_err_50", "loc_err_50", "avg_err", "pose_dist", "keyframe_jerk"]
 
@@ -218,6 +224,8 @@ def level_table(res: dict[str, Any]) -> str:
 def _level_name(level: str) -> str:
     if level == MEAN:
         return "mean"
+    if level.startswith("every"):
+        return f"every {level[5:]}th frame"
     return level if level.endswith("%") else f"{level} frame{'s' if level != '1' else ''}"
 
 
@@ -282,12 +290,31 @@ def claims_markdown(res: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def sampler_view(res: dict[str, Any]) -> dict[str, Any]:
+    """``res`` with each method's rows replaced by its sampler-output rows (``key@raw``), the
+    motion before finishing: finishing places every keyframe and trajectory point by
+    construction, so the paper's control comparisons are made on what the sampler produced."""
+    raw = {r["method"].split("@", 1)[0] for r in res["rows"] if r["method"].endswith("@raw")}
+    if not raw:
+        return res
+    rows = []
+    for r in res["rows"]:
+        if r["method"].endswith("@raw"):
+            rows.append({**r, "method": r["method"].split("@", 1)[0]})
+        elif r["method"] not in raw:
+            rows.append(r)
+    return {**res, "rows": rows}
+
+
 def paper_tables(results: list[dict[str, Any]]) -> str:
-    """Tables 1, 3, 4 and 5 of the paper from one or several results files, with the claims."""
+    """Tables 1, 3, 4 and 5 of the paper from one or several results files, with the claims,
+    on the sampler's output (:func:`sampler_view`)."""
     if not results:
         raise DataError("no results to tabulate")
+    results = [sampler_view(r) for r in results]
     first = results[0]
     parts = [
+        "The paper's tables are made on the sampler's output (before finishing, which meets every control by construction).",
         "## Table 1 — comparison (pelvis + keyframes, mean over sparsity levels)",
         table1(results),
         "## Table 3 — Pose Dist",
@@ -312,8 +339,8 @@ def protocol_note(res: dict[str, Any]) -> str:
         "### How these numbers were made",
         f"- Model `{res['model']['name']}` ({res['model']['path']}); data `{d['name']}` test split: "
         f"{d['evaluated_items']} of {d['test_items']} motions per sparsity level "
-        f"({'the first ones' if p['first'] else 'spread evenly over the split'}), levels {', '.join(p['levels'])}, "
-        f"{p['replications']} replication(s); mean over levels, ± = 95 % interval over replications.",
+        f"({'the first ones' if p['first'] else 'stratified by source, at most one per take'}), levels {', '.join(p['levels'])}, "
+        f"{p['seeds']} paired seed(s); mean over levels, ± = half the 95 % bootstrap interval over motions.",
         f"- Protocol `{p['name']}`: {p['steps'] or 'all'} sampling steps, eta {p['eta']}, text guidance {p['guidance_scale']}, "
         f"Motion Optimization overrides {p['guidance'] or 'none'}; R-precision batches of {p['r_precision_batch']}, "
         f"diversity over {min(p['diversity_pairs'], d['evaluated_items'])} pairs; multimodality over {p['mm_motions']} texts × "

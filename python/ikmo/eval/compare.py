@@ -1,0 +1,87 @@
+"""``ikmo eval compare A B``: one row of two evaluation runs, compared motion by motion.
+
+Both runs must have evaluated the same motions at the same levels with the same seeds (then
+their windows, control frames and initial noise are the same, so the comparison is paired).
+Per-motion metrics come from each run's ``per_motion.npz``; FID and KID are recomputed on
+bootstrap resamples of the motions against the run's reference embeddings.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ikmo.errors import DataError
+from ikmo.eval import stats
+from ikmo.eval.margins import committed_margins
+from ikmo.eval.records import PER_MOTION_KEYS
+from ikmo.eval.tables import COLUMNS, load_results
+
+PER_MOTION_FILE = "per_motion.npz"
+
+
+def load_per_motion(folder: Path, row: str) -> dict[str, np.ndarray]:
+    path = Path(folder) / PER_MOTION_FILE
+    if not path.is_file():
+        raise DataError(f"{path}: missing (results written before per-motion files existed; rerun `ikmo eval`)")
+    with np.load(path, allow_pickle=False) as z:
+        found = {k.split("/", 1)[1]: z[k] for k in z.files if k.split("/", 1)[0] == row}
+        rows = sorted({k.split("/", 1)[0] for k in z.files})
+    if not found:
+        raise DataError(f"{path}: no row {row!r} (it has: {', '.join(rows)})")
+    return found
+
+
+def compare_runs(a: Path, b: Path, row: str = "ours", resamples: int = 1000) -> list[dict[str, Any]]:
+    """Paired comparisons ``A − B`` of ``row`` for every shared metric, Holm-corrected."""
+    ra, rb = load_results(a), load_results(b)
+    for key in ("items",):
+        if ra["data"].get(key) != rb["data"].get(key):
+            raise ValueError(f"{a} and {b} evaluated different test motions: a paired comparison needs the same ones")
+    for key in ("levels", "seeds", "seed"):
+        if ra["protocol"].get(key) != rb["protocol"].get(key):
+            raise ValueError(f"{a} and {b} differ in protocol {key} ({ra['protocol'].get(key)} vs {rb['protocol'].get(key)})")
+    pa, pb = load_per_motion(Path(a), row), load_per_motion(Path(b), row)
+    n = pa["emb"].shape[2]
+    idx = stats.bootstrap_indices(n, resamples, 0)
+    found = []
+    for name in PER_MOTION_KEYS:
+        if name in pa and name in pb:
+            ea, eb = stats.per_motion_estimate(pa[name]), stats.per_motion_estimate(pb[name])
+            found.append(stats.compare(name, "A", "B", "mean", ea, eb, stats.per_motion_replicates(pa[name], idx),
+                                       stats.per_motion_replicates(pb[name], idx)))
+    ref_path = ra.get("reference", {}).get("cache")
+    if ref_path and Path(ref_path).is_file():
+        with np.load(ref_path, allow_pickle=False) as z:
+            ref = stats.Reference(z["emb"])
+        sets = stats.half_samples(n, min(200, resamples), 0)
+
+        def dist(emb: np.ndarray, pick: np.ndarray | None) -> np.ndarray:
+            vals = []
+            for s in range(emb.shape[0]):
+                for li in range(emb.shape[1]):
+                    e = emb[s, li] if pick is None else emb[s, li, pick]
+                    vals.append([ref.fid(e), ref.kid(e)])
+            return np.mean(vals, axis=0)
+
+        est_a, est_b = dist(pa["emb"], None), dist(pb["emb"], None)
+        rep_a = np.array([dist(pa["emb"], p) for p in sets])
+        rep_b = np.array([dist(pb["emb"], p) for p in sets])
+        for k, name in enumerate(("fid", "kid")):
+            found.append(stats.compare(name, "A", "B", "mean", float(est_a[k]), float(est_b[k]), rep_a[:, k], rep_b[:, k], spread=True))
+    margins = committed_margins()
+    return [c.to_dict() for c in stats.holm(found, margins)]
+
+
+def render(found: list[dict[str, Any]], a: Path, b: Path, row: str) -> str:
+    lines = [f"{row}: A = {a}, B = {b} (A − B, paired over the same motions and seeds)", "",
+             f"{'metric':28s} {'A − B':>11s}  {'95 % interval':>24s}  {'p (Holm)':>9s}  {'margin':>9s}  verdict"]
+    for c in found:
+        title = COLUMNS.get(c["metric"], (c["metric"],))[0]
+        margin = "–" if c["margin"] is None else f"{c['margin']:.4g}"
+        verdict = "finding" if c["finding"] else "within noise"
+        lines.append(f"{title[:28]:28s} {c['difference']:>11.4g}  [{c['lo']:>10.4g}, {c['hi']:>10.4g}]  {c['p_holm']:>9.3g}  "
+                     f"{margin:>9s}  {verdict}")
+    return "\n".join(lines)
