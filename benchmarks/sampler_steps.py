@@ -5,7 +5,7 @@ steps and with all 1000, side by side in one run; prints Avg.err, Pose Dist, Tra
 
     python -m benchmarks.sampler_steps [--motions 8] [--levels 1 25%] [--steps 100 1000]
 
-Needs the prepared corpus (``ikmo data prepare``) and the shipped evaluator; uses the `cpu`
+Needs the prepared corpus (``ikmo data prepare``) and the shipped evaluator; uses the `quick`
 evaluation protocol otherwise (its Motion Optimization settings, seeds and control sampling).
 """
 
@@ -34,7 +34,7 @@ def main() -> None:
     results: dict[int, dict[str, float]] = {}
     seconds: dict[int, float] = {}
     for steps in args.steps:
-        proto = PROTOCOLS["cpu"].with_overrides(motions=args.motions, levels=tuple(args.levels), steps=steps, mm_motions=0)
+        proto = PROTOCOLS["quick"].with_overrides(motions=args.motions, levels=tuple(args.levels), steps=steps, mm_motions=0)
         start = time.perf_counter()
         res = evaluate(args.model, None, select_methods(["none"], False), proto, progress=True, log=lambda *_: None)
         seconds[steps] = time.perf_counter() - start

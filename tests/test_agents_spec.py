@@ -150,3 +150,25 @@ def test_load_errors_name_the_file(tmp_path: Path) -> None:
     bad.write_text("{ not json")
     with pytest.raises(SpecError, match=r"bad\.json: not valid JSON \(line 1"):
         MotionSpec.load(bad)
+
+
+def test_ground_trajectory_takes_its_height_from_the_skeleton_and_keyframes() -> None:
+    from ikmo.agents.geometry import standing_pelvis_height
+    from ikmo.agents.poses import library_pose
+
+    squat = library_pose("squat")
+    points = [None if t % 5 else [0.02 * t, 0.01 * t] for t in range(80)]
+    spec = MotionSpec.from_data({
+        "prompt": "walk, then squat", "length": 80, "trajectory": {"kind": "ground", "points": points},
+        "keyframes": [{"frame": 70, "pose": (squat - squat[:1] + [0.02 * 70, squat[0, 1], 0.7]).tolist()}],
+    })
+    pts, mask, _ = spec.trajectory_arrays()
+    assert mask.sum() == 16 and not mask[1]
+    assert np.allclose(pts[mask][:, [0, 2]], np.array([p for p in points if p is not None]), atol=1e-6)
+    assert pts[0, 1] == pytest.approx(standing_pelvis_height(), abs=1e-6)  # far from the keyframe: standing
+    assert pts[70, 1] == pytest.approx(float(squat[0, 1]), abs=1e-5)  # at the squat: its pelvis height
+    jsonschema.validate(json.loads(spec.to_json()), MotionSpec.json_schema())
+    with pytest.raises(SpecError, match="80 frames"):
+        MotionSpec.from_data({"prompt": "walk", "length": 80, "trajectory": {"kind": "ground", "points": points[:50]}})
+    with pytest.raises(SpecError, match="NaN"):
+        MotionSpec.from_data({"prompt": "walk", "length": 80, "trajectory": {"kind": "ground", "points": [[float("nan"), 0.0]] * 80}})

@@ -167,3 +167,22 @@ def test_a_half_sample_comparison_uses_the_spread_of_the_differences() -> None:
     c = stats.compare("fid", "a", "b", "mean", 1.0, 0.0, a, b, spread=True)
     sd = np.std(a - b, ddof=1)
     assert c.lo == pytest.approx(1.0 - 1.96 * sd) and c.hi == pytest.approx(1.0 + 1.96 * sd) and c.p < 1e-6
+
+
+def test_non_inferiority_reads_the_interval_against_the_margin() -> None:
+    from ikmo.eval.compare import non_inferiority
+
+    def c(metric, lo, hi, margin=1.0):
+        return {"metric": metric, "lo": lo, "hi": hi, "margin": margin}
+
+    assert non_inferiority(c("fid", -3.0, 0.9)) == "non-inferior"  # lower is better: only the upper end counts
+    assert non_inferiority(c("fid", 0.5, 1.5)) == "inconclusive"
+    assert non_inferiority(c("fid", 1.2, 2.0)) == "worse"
+    assert non_inferiority(c("r_precision_top3", -0.9, 3.0)) == "non-inferior"  # higher is better: the lower end
+    assert non_inferiority(c("r_precision_top3", -2.0, -1.1)) == "worse"
+    assert non_inferiority(c("diversity", -0.5, 0.5)) == "non-inferior"  # judged by closeness: both ends
+    assert non_inferiority(c("diversity", -1.5, 0.5)) == "inconclusive"
+    assert non_inferiority(c("fid", -1.0, 0.0, margin=None)) == "inconclusive"
+    assert non_inferiority(c("traj_err_50", 0.0, 0.0, margin=0.0)) == "non-inferior"  # both meet it exactly: a tie
+    jerk = {**c("jerk", -0.5, 0.9), "judged": "distance to real"}  # closeness to real: lower distance is better
+    assert non_inferiority(jerk) == "non-inferior" and non_inferiority({**jerk, "lo": 1.1, "hi": 2.0}) == "worse"

@@ -133,3 +133,18 @@ def test_errors_print_as_one_literal_line(capsys) -> None:
     print_error(ValueError(f"pose: expected [B, T, 22, 3] in {'/a/long/folder' * 20}/poses.npy, got [1, 5]"))
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "[B, T, 22, 3]" in err and err.startswith("error: "), err
+
+
+def test_keyframes_join_a_spec_file(tiny_model, tmp_path) -> None:
+    from ikmo.generate import build_spec
+
+    build_spec("a person walks forward", trajectory="line:length=2", length=60).save(tmp_path / "walk.json")
+    out = tmp_path / "walk.npz"
+    res = _run("--spec", str(tmp_path / "walk.json"), "--keyframe", "pose:arms-up@30", "--model", str(tiny_model),
+               "--steps", "5", "-o", str(out))
+    assert res.exit_code == 0, res.output
+    m = MotionFile.load(out)
+    assert np.flatnonzero(m.pose_mask).tolist() == [30]
+    assert m.meta["spec"]["keyframes"][0]["source"] == "pose:arms-up"
+    # Placed on the path like `ikmo plan` does: its pelvis on the trajectory point of frame 30.
+    assert np.abs(np.asarray(m.meta["spec"]["keyframes"][0]["pose"][0])[[0, 2]] - m.traj[30, [0, 2]]).max() < 1e-4

@@ -118,6 +118,43 @@ def load_motion(path: str | os.PathLike) -> Motion:
         )
 
 
+def resample(motion: Motion, fps: float) -> Motion:
+    """The motion at another frame rate: joints and trajectory linearly interpolated in time,
+    keyframe and trajectory marks moved to the nearest new frame (the scene's 24 fps from the
+    model's 20)."""
+    if abs(fps - motion.fps) < 1e-6 or motion.frames < 2:
+        return motion
+    duration = (motion.frames - 1) / motion.fps
+    n = int(np.floor(duration * fps + 1e-6)) + 1
+    src = np.arange(motion.frames) / motion.fps
+    dst = np.arange(n) / fps
+
+    def lerp(a: np.ndarray) -> np.ndarray:
+        flat = a.reshape(motion.frames, -1)
+        return np.stack([np.interp(dst, src, flat[:, k]) for k in range(flat.shape[1])], axis=1).reshape((n, *a.shape[1:]))
+
+    def marks(mask: np.ndarray | None) -> np.ndarray | None:
+        if mask is None:
+            return None
+        out = np.zeros(n, bool)
+        out[np.clip(np.round(np.flatnonzero(mask) / motion.fps * fps).astype(int), 0, n - 1)] = True
+        return out
+
+    def at_marks(values: np.ndarray | None, mask: np.ndarray | None) -> np.ndarray | None:
+        if values is None or mask is None:
+            return None if values is None else lerp(values)
+        out = np.zeros((n, *values.shape[1:]))
+        for f in np.flatnonzero(mask):
+            out[min(round(f / motion.fps * fps), n - 1)] = values[f]
+        return out
+
+    return Motion(
+        path=motion.path, joints=lerp(motion.joints), skeleton=motion.skeleton, fps=float(fps), text=motion.text,
+        traj=at_marks(motion.traj, motion.traj_mask), traj_mask=marks(motion.traj_mask), pose_mask=marks(motion.pose_mask),
+        poses=at_marks(motion.poses, motion.pose_mask), meta={**motion.meta, "resampled_from_fps": motion.fps},
+    )
+
+
 def rig_skeleton(table: dict) -> rigmod.RigSkeleton:
     return rigmod.RigSkeleton.from_table(table["joint_names"], table["parents"], np.array(table["raw_offsets"]), table["chains"])
 
@@ -175,8 +212,9 @@ def _key(fcurves, data_path: str, index: int, frames: np.ndarray, values: np.nda
     fc.update()
 
 
-def build_armature(context: bpy.types.Context, motion: Motion, collection: bpy.types.Collection, lengths: str = "mean"):
-    """Fit the rig and make an armature keyed on every frame (scene frames 1..T)."""
+def build_armature(context: bpy.types.Context, motion: Motion, collection: bpy.types.Collection, lengths: str = "mean",
+                   frame_start: int = 1):
+    """Fit the rig and make an armature keyed on every frame (scene frames ``frame_start`` onwards)."""
     skel = rig_skeleton(motion.skeleton)
     fitted = rigmod.fit_rig(motion.joints, skel, lengths)
     names = skel.joint_names
@@ -229,7 +267,7 @@ def build_armature(context: bpy.types.Context, motion: Motion, collection: bpy.t
     arm.animation_data_create()
     action = bpy.data.actions.new(f"{motion.path.stem}_motion")
     fcurves = _fcurves(arm, action)
-    frames = np.arange(1, motion.frames + 1, dtype=np.float64)
+    frames = np.arange(frame_start, frame_start + motion.frames, dtype=np.float64)
     for j in range(n):
         path = f'pose.bones["{names[j]}"].rotation_quaternion'
         for i, comp in enumerate((3, 0, 1, 2)):  # Blender stores w, x, y, z
@@ -301,25 +339,35 @@ def build_paths(motion: Motion, collection) -> list[bpy.types.Object]:
 
 
 def import_motion(context: bpy.types.Context, filepath: str | os.PathLike, *, lengths: str = "mean", trajectory: bool = True,
-                  markers: bool = True, set_scene: bool = True) -> bpy.types.Object:
-    """Import one motion file; returns the armature object."""
+                  markers: bool = True, set_scene: bool = True, fps: float | None = None, frame_start: int = 1,
+                  name: str | None = None) -> bpy.types.Object:
+    """Import one motion file; returns the armature object. ``fps``: resample to this rate
+    (the scene's) instead of keeping the file's; ``frame_start``: the scene frame of its first
+    frame; ``name``: the collection and armature name (default: the file's stem)."""
     motion = load_motion(filepath)
+    if name is not None:
+        motion.path = motion.path.with_name(f"{name}.npz")
+    if fps is not None:
+        motion = resample(motion, fps)
     if context.object is not None and context.object.mode != "OBJECT":
         bpy.ops.object.mode_set(mode="OBJECT")
     collection = _new_collection(context, f"ikmo {motion.path.stem}")
-    arm, _ = build_armature(context, motion, collection, lengths)
+    arm, _ = build_armature(context, motion, collection, lengths, frame_start)
     if trajectory:
         for obj in build_paths(motion, collection):
             obj["ikmo_armature"] = arm.name
     scene = context.scene
     if markers:
+        have = {(m.name, m.frame) for m in scene.timeline_markers}
         for f in motion.keyframes:
-            scene.timeline_markers.new(f"key {f + 1}", frame=f + 1)
+            name = f"key {f + frame_start}"
+            if (name, f + frame_start) not in have:  # a second import of the same keys adds none
+                scene.timeline_markers.new(name, frame=f + frame_start)
     if set_scene:
         fps = motion.fps
         scene.render.fps = max(1, round(fps))
         scene.render.fps_base = scene.render.fps / fps
-        scene.frame_start = 1
-        scene.frame_end = motion.frames
-        scene.frame_set(1)
+        scene.frame_start = frame_start
+        scene.frame_end = frame_start + motion.frames - 1
+        scene.frame_set(frame_start)
     return arm

@@ -31,13 +31,15 @@ def build_spec(
     keyframes: Sequence[str] = (),
     length: int | None = None,
 ) -> MotionSpec:
-    """The spec of one call: ``spec_path`` if given (``text`` then overrides its prompt),
-    else planned offline from the words, the inline trajectory and ``SRC@FRAME`` keyframes."""
+    """The spec of one call: ``spec_path`` if given (``text`` then overrides its prompt, and
+    ``keyframes`` are added to its own), else planned offline from the words, the inline trajectory and ``SRC@FRAME`` keyframes."""
     if spec_path is not None:
+        from ikmo.agents.keyframes import add_keyframes, parse_keyframe_arg
+
         spec = MotionSpec.load(spec_path)
         if text:
             spec = MotionSpec.from_data({**spec.model_dump(mode="json"), "prompt": text}, where=str(spec_path))
-        return spec
+        return add_keyframes(spec, [parse_keyframe_arg(k) for k in keyframes])
     if not text:
         from ikmo.errors import SpecError
 

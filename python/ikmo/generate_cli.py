@@ -3,8 +3,13 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import typer
+
+if TYPE_CHECKING:
+    from ikmo.motion_file import MotionFile
+    from ikmo.spec import MotionSpec
 
 
 def generate(
@@ -29,6 +34,7 @@ def generate(
     foot_plant: bool = typer.Option(True, "--foot-plant/--no-foot-plant", help="Sampler's last stage: hold grounded feet still in the features; pelvis and keyframes untouched."),
     foot_cleanup: bool = typer.Option(True, "--foot-cleanup/--no-foot-cleanup", help="Finishing: pin planted feet (two-bone IK); the pelvis path and keyframe frames are untouched."),
     threads: int = typer.Option(0, "--threads", help="CPU threads (0: default)."),
+    server: str = typer.Option(None, "--server", help="Generate on a running `ikmo serve` at this URL (e.g. http://127.0.0.1:8765)."),
     quiet: bool = typer.Option(False, "--quiet", "-q"),
 ) -> None:
     """Generate motion with the shipped default model (or --model) from text, a path and keyframes."""
@@ -50,12 +56,21 @@ def generate(
         if not quiet:
             for w in motion_spec.warnings():
                 console.print(f"[yellow]note:[/] {w}")
-        pipeline = load_pipeline(model, variant)
-        options = options_from_flags(
-            steps=steps, guidance_scale=guidance_scale, seed=seed, controlnet=controlnet, optimization=optimization,
-            tau=tau, progress=not quiet, foot_plant=foot_plant, foot_cleanup=foot_cleanup,
-        )
-        motions = pipeline.generate_spec(motion_spec, samples=samples, options=options)
+        if server is not None:
+            if model is not None or variant is not None:
+                raise ValueError("--model/--variant: with --server the server's model is used (start it with `ikmo serve --model ...`)")
+            flags = {
+                "samples": samples, "seed": seed, "steps": steps, "guidance_scale": guidance_scale, "tau": tau,
+                "controlnet": controlnet, "optimization": optimization, "foot_plant": foot_plant, "foot_cleanup": foot_cleanup,
+            }
+            motions = generate_on_server(server, motion_spec, flags, progress=not quiet)
+        else:
+            pipeline = load_pipeline(model, variant)
+            options = options_from_flags(
+                steps=steps, guidance_scale=guidance_scale, seed=seed, controlnet=controlnet, optimization=optimization,
+                tau=tau, progress=not quiet, foot_plant=foot_plant, foot_cleanup=foot_cleanup,
+            )
+            motions = pipeline.generate_spec(motion_spec, samples=samples, options=options)
         renderers: list[str] = []
         written = write_outputs(motions, out, bvh=bvh, glb=glb, png=png, renderers=renderers)
     except (IkmoError, ValueError, FileNotFoundError) as e:
@@ -66,6 +81,22 @@ def generate(
         console.print(f"[green]wrote[/] {', '.join(str(p) for p in written)}  ({secs:.1f} s per motion)")
         if renderers:
             console.print(f"pictures drawn by {', '.join(sorted(set(renderers)))}")
+
+
+def generate_on_server(url: str, spec: MotionSpec, flags: dict[str, Any], *, progress: bool) -> list[MotionFile]:
+    """The motions of ``spec`` from the server at ``url``, with a progress bar from its event stream."""
+    from tqdm.auto import tqdm
+
+    from ikmo.serve.client import ServeClient
+
+    client = ServeClient(url)
+    with tqdm(total=1.0, desc=f"sampling on {url}", disable=not progress, leave=False, bar_format="{l_bar}{bar}| {elapsed}") as bar:
+
+        def show(status: dict[str, Any]) -> None:
+            bar.n = float(status.get("progress", 0.0))
+            bar.refresh()
+
+        return client.generate(spec.model_dump(mode="json"), progress=show, **flags)
 
 
 def register(app: typer.Typer) -> None:

@@ -25,7 +25,9 @@ skeleton, every post-processing step applied) and ``features`` recover to them e
 
 from __future__ import annotations
 
+import io
 import json
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -99,9 +101,8 @@ class MotionFile:
     def frames(self) -> int:
         return int(self.joints.shape[0])
 
-    def save(self, path: str | Path) -> Path:
-        """Write atomically to ``path`` (``.npz``)."""
-        path = Path(path)
+    def to_bytes(self) -> bytes:
+        """The file's bytes (what :meth:`save` writes and ``ikmo serve`` sends)."""
         arrays: dict[str, np.ndarray] = {
             "joints": self.joints,
             "traj": self.traj,
@@ -116,8 +117,16 @@ class MotionFile:
         }
         if self.features is not None:
             arrays["features"] = self.features
+        buffer = io.BytesIO()
+        np.savez_compressed(buffer, **arrays)
+        return buffer.getvalue()
+
+    def save(self, path: str | Path) -> Path:
+        """Write atomically to ``path`` (``.npz``)."""
+        path = Path(path)
+        data = self.to_bytes()
         with atomic_path(path, suffix=".npz") as tmp:
-            np.savez_compressed(tmp, **arrays)
+            tmp.write_bytes(data)
         return path
 
     @classmethod
@@ -127,9 +136,18 @@ class MotionFile:
         if not path.is_file():
             raise DataError(f"{path}: no such motion file")
         try:
-            with np.load(path, allow_pickle=False) as z:
+            data = path.read_bytes()
+        except OSError as e:
+            raise DataError(f"{path}: cannot read as an ikmo motion file: {e}") from None
+        return cls.from_bytes(data, where=str(path))
+
+    @classmethod
+    def from_bytes(cls, data: bytes, *, where: str = "motion file") -> MotionFile:
+        """Parse the bytes of a motion file (never unpickles); errors name ``where``."""
+        try:
+            with np.load(io.BytesIO(data), allow_pickle=False) as z:
                 if "joints" not in z.files:
-                    raise DataError(f"{path}: not an ikmo motion file (no 'joints' array; keys: {sorted(z.files)})")
+                    raise DataError(f"{where}: not an ikmo motion file (no 'joints' array; keys: {sorted(z.files)})")
                 get = lambda k: z[k] if k in z.files else None  # noqa: E731
                 meta = json.loads(str(z["meta"])) if "meta" in z.files else {}
                 return cls(
@@ -145,7 +163,7 @@ class MotionFile:
                     joint_mask=get("joint_mask"),
                     meta=meta,
                 )
-        except (OSError, ValueError, KeyError) as e:
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile) as e:
             if isinstance(e, (DataError, ShapeError)):
                 raise
-            raise DataError(f"{path}: cannot read as an ikmo motion file: {e}") from None
+            raise DataError(f"{where}: cannot read as an ikmo motion file: {e}") from None

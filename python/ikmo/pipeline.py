@@ -60,7 +60,9 @@ class GenerationOptions:
     foot_cleanup: bool = True  # finishing: pin grounded feet by two-bone IK (HumanML3D)
     seed: int = 0  # sample i draws its noise from its own generator seeded seed + i ...
     seeds: Sequence[int] | None = None  # ... unless the seeds are given, one per sample
-    progress: bool = True
+    progress: bool = True  # a tqdm bar on stderr
+    # Called after each sampler step with (steps done, steps in all): ``ikmo serve``'s progress.
+    callback: Callable[[int, int], None] | None = None
 
     def sample_seeds(self, batch: int) -> list[int]:
         """The seed of each of ``batch`` samples."""
@@ -245,6 +247,8 @@ class IKMoPipeline:
 
             out = scheduler.step(x0, t, x, noise=noise, mean_hook=hook)
             x = out.prev_sample
+            if opts.callback is not None:
+                opts.callback(i + 1, len(schedule))
         x = x * frame_mask[..., None]
         if opts.foot_plant is not None:
             planted = plant_feet(x * self.std + self.mean, self.skeleton, opts.foot_plant, frame_mask, fixed=controls.pose_mask)

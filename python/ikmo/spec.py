@@ -35,7 +35,13 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from ikmo.agents import trajectory as traj_mod
-from ikmo.agents.geometry import bone_lengths, check_pose, facing_yaw, target_bone_lengths
+from ikmo.agents.geometry import (
+    bone_lengths,
+    check_pose,
+    facing_yaw,
+    standing_pelvis_height,
+    target_bone_lengths,
+)
 from ikmo.errors import MissingResourceError, SpecError
 from ikmo.skeleton import HUMANML3D
 from ikmo.utils.atomic import write_text_atomic
@@ -54,6 +60,7 @@ MAX_VERTICAL_SPEED = 4.0  # m/s for the pelvis going up or down (a jump's take-o
 MAX_LIMB_SPEED = 8.0  # m/s of a joint relative to the pelvis, averaged between two keyframes
 MIN_PELVIS_HEIGHT, MAX_PELVIS_HEIGHT = 0.0, 2.5  # metres above the floor
 MAX_HEIGHT_MISMATCH = 0.15  # metres between a keyframe's pelvis and the trajectory at its frame
+START_TOLERANCE = 0.05  # metres: a frame-0 trajectory point further from the origin cannot be met
 BONE_TOLERANCE = 0.25  # relative deviation from the HumanML3D bone lengths still accepted
 
 
@@ -125,6 +132,27 @@ class DenseTrajectory(BaseModel):
         return v
 
 
+class GroundTrajectory(BaseModel):
+    """A ground path per frame (a curve drawn in Blender, a path from a game engine): the
+    pelvis height is not given but follows the skeleton's standing height and the keyframes,
+    as for segments."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    kind: Literal["ground"] = "ground"
+    points: list[tuple[float, float] | None] = Field(..., description="one [x, z] (metres) or null per frame of the motion")
+    height: float | None = Field(None, gt=0, description="pelvis height in metres (default: the skeleton's standing height)")
+    follow_keyframe_heights: bool = Field(True, description="ease the pelvis height to each keyframe's pelvis height")
+
+    @field_validator("points")
+    @classmethod
+    def _finite_points(cls, v: list[tuple[float, float] | None]) -> list[tuple[float, float] | None]:
+        for i, p in enumerate(v):
+            if p is not None and not np.isfinite(np.asarray(p, dtype=np.float64)).all():
+                raise ValueError(f"point at frame {i} holds NaN or infinity")
+        return v
+
+
 class SegmentTrajectory(BaseModel):
     """A pelvis path made of parametric segments (see :mod:`ikmo.agents.trajectory`)."""
 
@@ -139,7 +167,7 @@ class SegmentTrajectory(BaseModel):
     follow_keyframe_heights: bool = Field(True, description="ease the pelvis height to each keyframe's pelvis height")
 
 
-Trajectory = Annotated[DenseTrajectory | SegmentTrajectory, Field(discriminator="kind")]
+Trajectory = Annotated[DenseTrajectory | GroundTrajectory | SegmentTrajectory, Field(discriminator="kind")]
 
 
 class Provenance(BaseModel):
@@ -271,6 +299,16 @@ def _trajectory_arrays(spec: MotionSpec) -> tuple[np.ndarray, np.ndarray, np.nda
         pts = np.array([p if p is not None else (0.0, 0.0, 0.0) for p in tr.points], dtype=np.float32)
         heading = np.array([traj_mod.heading_at(pts, mask, t) for t in range(T)], dtype=np.float32)
         return pts, mask, heading
+    if isinstance(tr, GroundTrajectory):
+        if len(tr.points) != T:
+            raise SpecError(f"trajectory.points has {len(tr.points)} entries but the motion has {T} frames; give one [x, z] (or null) per frame")
+        mask = np.array([p is not None for p in tr.points], dtype=bool)
+        h = standing_pelvis_height() if tr.height is None else tr.height
+        pts = np.array([(p[0], h, p[1]) if p is not None else (0.0, 0.0, 0.0) for p in tr.points], dtype=np.float32)
+        if tr.follow_keyframe_heights and spec.keyframes:
+            pts = traj_mod.apply_keyframe_heights(pts, mask, {k.frame: float(k.pose[0][1]) for k in spec.keyframes}, fps=FPS)
+        heading = np.array([traj_mod.heading_at(pts, mask, t) for t in range(T)], dtype=np.float32)
+        return pts, mask, heading
     planned = traj_mod.render_path(
         tr.segments, frames=T, fps=FPS, speed=tr.speed, start=tr.start, heading=tr.heading, height=tr.height
     )
@@ -354,7 +392,7 @@ def _check(spec: MotionSpec) -> tuple[list[str], list[str]]:
             )
 
     tr = spec.trajectory
-    if isinstance(tr, DenseTrajectory) and len(tr.points) != T:
+    if isinstance(tr, (DenseTrajectory, GroundTrajectory)) and len(tr.points) != T:
         errors.append(f"trajectory.points has {len(tr.points)} entries but the motion has {T} frames; give one point (or null) per frame")
         return errors, warnings
     try:
@@ -390,6 +428,11 @@ def _check(spec: MotionSpec) -> tuple[list[str], list[str]]:
                     f"trajectory: the pelvis rises or drops {vert[k]:.1f} m/s between frames {idx[k]} and {idx[k + 1]} "
                     f"(a person manages about {MAX_VERTICAL_SPEED:g} m/s)"
                 )
+        if mask[0] and np.hypot(pts[0, 0], pts[0, 2]) > START_TOLERANCE:
+            warnings.append(
+                f"trajectory: the point at frame 0 is {np.hypot(pts[0, 0], pts[0, 2]):.2f} m from the origin, where every "
+                "motion starts (HumanML3D's frame); the pelvis cannot meet it: move the path (and keyframes) to start there"
+            )
         for i, kf in enumerate(spec.keyframes):
             if kf.frame < T and mask[kf.frame]:
                 dy = abs(float(pts[kf.frame, 1]) - kf.pose[0][1])

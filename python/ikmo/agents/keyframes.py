@@ -29,7 +29,7 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -47,6 +47,9 @@ from ikmo.agents.geometry import (
 )
 from ikmo.errors import MissingResourceError, SpecError
 from ikmo.skeleton import HUMANML3D
+
+if TYPE_CHECKING:
+    from ikmo.spec import MotionSpec
 
 IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".webp", ".tif", ".tiff"}
 COMFORT_SPEED = 1.5  # m/s: how fast a limb moves relative to the pelvis at a natural pace
@@ -247,3 +250,38 @@ def orient_pose(
     out = set_facing(p, yaw)
     out[:, [0, 2]] += points[near, [0, 2]] - out[0, [0, 2]]
     return out.astype(np.float32), f"turned to face the path ({math.degrees(yaw):.0f}°) at frame {near}"
+
+
+def add_keyframes(spec: MotionSpec, requests: Sequence[KeyframeRequest], *, estimator: PoseEstimator | None = None) -> MotionSpec:
+    """``spec`` with the poses of ``requests`` (images, pose files, ``pose:NAME``) added as
+    keyframes at their frames, each turned to face along the spec's path and put on it, as
+    ``ikmo plan`` places them: ``ikmo generate --spec S --keyframe photo.jpg@40`` and the
+    images ``ikmo serve`` receives from the Blender add-on."""
+    from ikmo.agents.captions import describe_pose
+    from ikmo.spec import Keyframe, MotionSpec
+
+    if not requests:
+        return spec
+    points, mask, heading = spec.trajectory_arrays() if spec.trajectory is not None else (None, None, None)
+    added, notes = [], []
+    for req in requests:
+        if req.frame is None:
+            raise SpecError(f"keyframe {req.source}: give its frame (SOURCE@FRAME) when adding it to a spec")
+        est = load_pose_estimate(req.source, estimator=estimator)
+        oriented, how = orient_pose(est.pose, req.frame, points, mask, heading)
+        notes += [*est.notes, f"{req.source}: {how}"]
+        added.append(
+            Keyframe(
+                frame=req.frame,
+                pose=[tuple(round(float(v), 5) for v in row) for row in oriented],  # type: ignore[misc]
+                source=req.source,
+                description=req.description or describe_pose(oriented),
+                guessed_joints=est.guessed_joints,
+                joint_mask=est.joint_mask if est.guessed_joints else None,
+            )
+        )
+    data = spec.model_dump(mode="json")
+    data["keyframes"] = sorted([*data["keyframes"], *(k.model_dump(mode="json") for k in added)], key=lambda k: k["frame"])
+    data["provenance"]["notes"] = [*data["provenance"].get("notes", []), *notes]
+    data["provenance"]["inputs"] = sorted({*data["provenance"].get("inputs", []), *(r.source for r in requests if not r.source.startswith("pose:"))})
+    return MotionSpec.from_data(data, where="spec with added keyframes")

@@ -47,11 +47,24 @@ def compare_runs(a: Path, b: Path, row: str = "ours", resamples: int = 1000) -> 
     n = pa["emb"].shape[2]
     idx = stats.bootstrap_indices(n, resamples, 0)
     found = []
+    values: dict[str, tuple[float, float]] = {}
+    # Metrics judged by closeness to real motion (jerk) are compared as distances to the real
+    # row of the same motions and windows: lower is then better, whichever side of real A is.
+    try:
+        real = load_per_motion(Path(a), "real") if row != "real" else {}
+    except DataError:
+        real = {}
+    to_real: set[str] = set()
     for name in PER_MOTION_KEYS:
         if name in pa and name in pb:
             ea, eb = stats.per_motion_estimate(pa[name]), stats.per_motion_estimate(pb[name])
-            found.append(stats.compare(name, "A", "B", "mean", ea, eb, stats.per_motion_replicates(pa[name], idx),
-                                       stats.per_motion_replicates(pb[name], idx)))
+            values[name] = (float(ea), float(eb))
+            ra_, rb_ = stats.per_motion_replicates(pa[name], idx), stats.per_motion_replicates(pb[name], idx)
+            if COLUMNS.get(name, ("", ""))[1] == "real" and name in real:
+                er, rr = stats.per_motion_estimate(real[name]), stats.per_motion_replicates(real[name], idx)
+                ea, eb, ra_, rb_ = abs(ea - er), abs(eb - er), np.abs(ra_ - rr), np.abs(rb_ - rr)
+                to_real.add(name)
+            found.append(stats.compare(name, "A", "B", "mean", ea, eb, ra_, rb_))
     ref_path = ra.get("reference", {}).get("cache")
     if ref_path and Path(ref_path).is_file():
         with np.load(ref_path, allow_pickle=False) as z:
@@ -70,18 +83,49 @@ def compare_runs(a: Path, b: Path, row: str = "ours", resamples: int = 1000) -> 
         rep_a = np.array([dist(pa["emb"], p) for p in sets])
         rep_b = np.array([dist(pb["emb"], p) for p in sets])
         for k, name in enumerate(("fid", "kid")):
+            values[name] = (float(est_a[k]), float(est_b[k]))
             found.append(stats.compare(name, "A", "B", "mean", float(est_a[k]), float(est_b[k]), rep_a[:, k], rep_b[:, k], spread=True))
     margins = committed_margins()
-    return [c.to_dict() for c in stats.holm(found, margins)]
+    out = []
+    for c in stats.holm(found, margins):
+        row = c.to_dict()
+        row["value_a"], row["value_b"] = values[c.metric]
+        row["judged"] = "distance to real" if c.metric in to_real else "value"
+        row["non_inferiority"] = non_inferiority(row)
+        out.append(row)
+    return out
+
+
+def non_inferiority(c: dict[str, Any]) -> str:
+    """Is A no worse than B by more than the margin? ``"non-inferior"`` when the whole 95 %
+    interval of A − B stays on the good side of the margin (a tie counts as not worse), ``"worse"`` when it lies wholly
+    beyond it, ``"inconclusive"`` otherwise (or without a margin). For metrics judged by
+    closeness to real (diversity) both sides count."""
+    margin = c.get("margin")
+    if margin is None:
+        return "inconclusive"
+    direction = "down" if c.get("judged") == "distance to real" else COLUMNS.get(c["metric"], ("", "down"))[1]
+    lo, hi = c["lo"], c["hi"]
+    if direction == "up":
+        lo, hi = -hi, -lo  # worse = lower
+    elif direction != "down":
+        return "non-inferior" if -margin <= lo and hi <= margin else ("worse" if lo > margin or hi < -margin else "inconclusive")
+    if hi <= margin:  # an exact tie (both runs meet a control exactly) is not worse
+        return "non-inferior"
+    return "worse" if lo > margin else "inconclusive"
 
 
 def render(found: list[dict[str, Any]], a: Path, b: Path, row: str) -> str:
     lines = [f"{row}: A = {a}, B = {b} (A − B, paired over the same motions and seeds)", "",
-             f"{'metric':28s} {'A − B':>11s}  {'95 % interval':>24s}  {'p (Holm)':>9s}  {'margin':>9s}  verdict"]
+             f"{'metric':28s} {'A':>10s} {'B':>10s} {'A − B':>11s}  {'95 % interval':>24s}  {'p (Holm)':>9s}  "
+             f"{'margin':>9s}  {'difference':13s} A vs B"]
     for c in found:
         title = COLUMNS.get(c["metric"], (c["metric"],))[0]
         margin = "–" if c["margin"] is None else f"{c['margin']:.4g}"
         verdict = "finding" if c["finding"] else "within noise"
-        lines.append(f"{title[:28]:28s} {c['difference']:>11.4g}  [{c['lo']:>10.4g}, {c['hi']:>10.4g}]  {c['p_holm']:>9.3g}  "
-                     f"{margin:>9s}  {verdict}")
+        lines.append(f"{title[:28]:28s} {c['value_a']:>10.4g} {c['value_b']:>10.4g} {c['difference']:>11.4g}  "
+                     f"[{c['lo']:>10.4g}, {c['hi']:>10.4g}]  {c['p_holm']:>9.3g}  {margin:>9s}  {verdict:13s} {c['non_inferiority']}")
+    worse = [c["metric"] for c in found if c["non_inferiority"] != "non-inferior"]
+    lines += ["", "A is non-inferior to B on every metric (no 95 % interval reaches its margin on the worse side)" if not worse
+              else f"not shown non-inferior: {', '.join(worse)}"]
     return "\n".join(lines)

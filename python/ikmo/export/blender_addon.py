@@ -1,8 +1,8 @@
 """Build the installable Blender add-on zip from ``blender/ikmo_blender`` in the checkout.
 
 The zip also gets a copy of :mod:`ikmo.export.rig` (pure numpy; Blender's Python has numpy but
-not ikmo) and ``skeletons.json`` written from :mod:`ikmo.skeleton`, so the rig fitter and the
-skeleton tables keep one source each.
+not ikmo), ``skeletons.json`` written from :mod:`ikmo.skeleton` and ``joint_maps.json`` from
+:mod:`ikmo.data.joint_maps`, so the rig fitter and the tables keep one source each.
 
     python -m ikmo.export.blender_addon build -o dist/ikmo_blender.zip
 """
@@ -24,7 +24,7 @@ from ikmo.utils.atomic import write_bytes_atomic
 ADDON_NAME = "ikmo_blender"
 SKELETONS = ("humanml3d", "kit")
 _RIG_SOURCE = Path(__file__).with_name("rig.py")
-_GENERATED = ("rig.py", "skeletons.json")
+_GENERATED = ("rig.py", "skeletons.json", "joint_maps.json")
 
 
 def addon_source_dir(source: str | Path | None = None) -> Path:
@@ -52,8 +52,21 @@ def skeleton_tables() -> dict[str, dict]:
             "chains": [list(c) for c in s.chains],
             "units_per_metre": s.units_per_metre,
             "fps": s.fps,
+            "max_frames": s.max_frames,
         }
     return out
+
+
+# Rigs whose keyed poses the Generate panel reads as keyframes (besides ikmo's own bone names).
+ADDON_JOINT_MAPS = ("smpl-22", "blender-19")
+
+
+def joint_map_tables() -> dict[str, dict]:
+    """Bone names → HumanML3D joints for the rigs in :data:`ADDON_JOINT_MAPS` (one source:
+    :mod:`ikmo.data.joint_maps`)."""
+    from ikmo.data.joint_maps import builtin_map
+
+    return {name: builtin_map(name).model_dump(mode="json")["joints"] for name in ADDON_JOINT_MAPS}
 
 
 def addon_zip_bytes(source: str | Path | None = None) -> bytes:
@@ -68,6 +81,7 @@ def addon_zip_bytes(source: str | Path | None = None) -> bytes:
             z.write(path, f"{ADDON_NAME}/{rel.as_posix()}")
         z.writestr(f"{ADDON_NAME}/rig.py", _RIG_SOURCE.read_text(encoding="utf-8"))
         z.writestr(f"{ADDON_NAME}/skeletons.json", json.dumps(skeleton_tables(), indent=1))
+        z.writestr(f"{ADDON_NAME}/joint_maps.json", json.dumps(joint_map_tables(), indent=1))
     return buf.getvalue()
 
 

@@ -34,19 +34,34 @@ def qrot(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     return (v + 2 * (q[:, :1] * uv + uuv)).reshape(shape)
 
 
+def root_angle(features: torch.Tensor) -> torch.Tensor:
+    """Half the root's accumulated y-rotation per frame ``[..., T]`` (the quaternion angle
+    HumanML3D integrates from the rotation velocity in feature 0)."""
+    rot_vel = features[..., 0]
+    return torch.cumsum(torch.cat([torch.zeros_like(rot_vel[..., :1]), rot_vel[..., :-1]], dim=-1), dim=-1)
+
+
+def unrotate_yaw(angle: torch.Tensor, x: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(x, z)`` rotated by ``qinv`` of the root quaternion ``(cos a, 0, sin a, 0)``: a turn
+    by ``-2a`` about y, written as the 2-D rotation it is (HumanML3D's two cross products per
+    joint compute the same numbers with four times the work)."""
+    c, s = torch.cos(2 * angle), torch.sin(2 * angle)
+    return x * c - z * s, x * s + z * c
+
+
 def root_rotation_and_position(features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Root y-rotation quaternions ``[..., T, 4]`` and root positions ``[..., T, 3]``."""
-    rot_vel = features[..., 0]
-    angle = torch.cumsum(torch.cat([torch.zeros_like(rot_vel[..., :1]), rot_vel[..., :-1]], dim=-1), dim=-1)
+    angle = root_angle(features)
     zeros = torch.zeros_like(angle)
     quat = torch.stack([torch.cos(angle), zeros, torch.sin(angle), zeros], dim=-1)
-    lin = features[..., :-1, 1:3]
-    step = torch.stack([lin[..., 0], torch.zeros_like(lin[..., 0]), lin[..., 1]], dim=-1)
-    step = torch.cat([torch.zeros_like(step[..., :1, :]), step], dim=-2)
-    step = qrot(qinv(quat), step)
-    pos = torch.cumsum(step, dim=-2)
-    pos = torch.stack([pos[..., 0], features[..., 3], pos[..., 2]], dim=-1)
-    return quat, pos
+    return quat, _root_position(features, angle)
+
+
+def _root_position(features: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
+    # Frame t moves by the velocity stored at t - 1, turned into the world frame.
+    vx, vz = (torch.cat([torch.zeros_like(v[..., :1]), v[..., :-1]], dim=-1) for v in (features[..., 1], features[..., 2]))
+    dx, dz = unrotate_yaw(angle, vx, vz)
+    return torch.stack([torch.cumsum(dx, dim=-1), features[..., 3], torch.cumsum(dz, dim=-1)], dim=-1)
 
 
 def recover_from_ric(features: torch.Tensor, skeleton: str | Skeleton = "humanml3d") -> torch.Tensor:
@@ -56,12 +71,11 @@ def recover_from_ric(features: torch.Tensor, skeleton: str | Skeleton = "humanml
     j = skel.n_joints
     if features.shape[-1] != skel.feature_dim:
         raise ValueError(f"features: last dimension must be {skel.feature_dim} for {skel.name}, got {features.shape[-1]}")
-    quat, root = root_rotation_and_position(features)
+    angle = root_angle(features)
+    root = _root_position(features, angle)
     local = features[..., 4 : 4 + 3 * (j - 1)].reshape(*features.shape[:-1], j - 1, 3)
-    q = qinv(quat)[..., None, :].expand(*local.shape[:-1], 4)
-    joints = qrot(q, local)
-    offset = torch.stack([root[..., 0], torch.zeros_like(root[..., 0]), root[..., 2]], dim=-1)
-    joints = joints + offset[..., None, :]
+    x, z = unrotate_yaw(angle[..., None], local[..., 0], local[..., 2])
+    joints = torch.stack([x + root[..., None, 0], local[..., 1], z + root[..., None, 2]], dim=-1)
     return torch.cat([root[..., None, :], joints], dim=-2)
 
 

@@ -1,0 +1,158 @@
+"""Interactive speed, measured side by side in one run on one build: the README's motion (a 2 m
+circle, arms raised at frame 60, a kick at frame 140; 196 frames) with the default schedule and
+with the 100-step one, the latency of ``ikmo serve`` (cold start, p50/p95 per request) and the
+throughput at batch 1, 8 and 64.
+
+    python -m benchmarks.speed [--steps N] [--repeat 5] [--requests 20] [--batches 1 8 64] [--threads 2]
+
+``--steps`` times a candidate schedule in the default's place (the default: ``ikmo generate``'s).
+
+Times are wall seconds of the whole call a user makes (sampling, Motion Optimization, foot
+planting, finishing); the two schedules alternate run by run so a slow spell hits both.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import statistics
+import subprocess
+import sys
+import time
+
+import torch
+from rich.console import Console
+from rich.table import Table
+
+from ikmo.generate import build_spec, options_from_flags
+from ikmo.pipeline import GenerationOptions, IKMoPipeline
+
+PROMPT = "a person walks in a circle"
+TRAJECTORY = "circle:radius=2"
+KEYFRAMES = ("pose:arms-up@60", "pose:kick-right@140")
+
+
+def readme_spec():
+    return build_spec(PROMPT, trajectory=TRAJECTORY, keyframes=KEYFRAMES)
+
+
+def options(steps: int | None) -> GenerationOptions:
+    """``ikmo generate``'s options with only the step count changed."""
+    return options_from_flags(steps=steps, guidance_scale=2.5, seed=0, controlnet=True, optimization=True, tau=None, progress=False)
+
+
+def alternate(pipe: IKMoPipeline, spec, schedules: dict[str, int | None], repeat: int) -> dict[str, list[float]]:
+    """Seconds per call of each schedule, the schedules taking turns (after one warm-up each)."""
+    times: dict[str, list[float]] = {name: [] for name in schedules}
+    for steps in schedules.values():
+        pipe.generate_spec(spec, options=options(steps))
+    for r in range(repeat):
+        names = list(schedules)[r % len(schedules) :] + list(schedules)[: r % len(schedules)]
+        for name in names:
+            start = time.perf_counter()
+            pipe.generate_spec(spec, options=options(schedules[name]))
+            times[name].append(time.perf_counter() - start)
+    return times
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def serve_latency(spec_json: dict, requests: int, threads: int, steps: int | None) -> tuple[float, list[float]]:
+    """Cold start of ``ikmo serve`` (process start to the first answered /health) and the
+    seconds of each ``POST /jobs`` → events → result round trip after one warm-up."""
+    from ikmo.serve.client import ServeClient, ServerError
+
+    port = _free_port()
+    start = time.perf_counter()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "ikmo.cli", "serve", "--port", str(port), "--quiet", "--threads", str(threads)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env={**os.environ}, text=True,
+    )  # fmt: skip
+    client = ServeClient(f"http://127.0.0.1:{port}", timeout=5)
+    try:
+        while True:
+            try:
+                client.health()
+                break
+            except ServerError:
+                if proc.poll() is not None:
+                    raise SystemExit(f"ikmo serve exited: {proc.stderr.read() if proc.stderr else ''}") from None
+                time.sleep(0.05)
+        cold = time.perf_counter() - start
+        client.generate(spec_json, steps=steps)
+        latencies = []
+        for _ in range(requests):
+            t0 = time.perf_counter()
+            client.generate(spec_json, steps=steps)
+            latencies.append(time.perf_counter() - t0)
+        return cold, latencies
+    finally:
+        proc.terminate()
+        proc.wait(30)
+
+
+def percentile(values: list[float], q: float) -> float:
+    ordered = sorted(values)
+    k = (len(ordered) - 1) * q
+    lo, hi = int(k), min(int(k) + 1, len(ordered) - 1)
+    return ordered[lo] + (ordered[hi] - ordered[lo]) * (k - lo)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeat", type=int, default=5, help="runs per schedule (median)")
+    ap.add_argument("--requests", type=int, default=20, help="requests through ikmo serve")
+    ap.add_argument("--batches", type=int, nargs="*", default=[1, 8, 64])
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--steps", type=int, default=None, help="the schedule to time against 100 steps (default: ikmo generate's)")
+    ap.add_argument("--json", default=None, help="also write the numbers to this file")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    console = Console()
+    pipe = IKMoPipeline.from_pretrained()
+    spec = readme_spec()
+    default_steps = args.steps or GenerationOptions.steps
+    label = "candidate" if args.steps else "default"
+    schedules = {f"{label} ({default_steps} steps)": default_steps, "100 steps": 100}
+    times = alternate(pipe, spec, schedules, args.repeat)
+    fast, slow = (statistics.median(times[n]) for n in schedules)
+    table = Table(title=f"the README's motion ({spec.length} frames, circle + 2 keyframes), {args.threads} threads, median of {args.repeat}")
+    for col in ("schedule", "seconds per motion", "runs"):
+        table.add_column(col)
+    for name, ts in times.items():
+        table.add_row(name, f"{statistics.median(ts):.3f}", " ".join(f"{t:.2f}" for t in ts))
+    console.print(table)
+    console.print(f"speed-up of the {label} over 100 steps: [bold]{slow / fast:.1f}x[/]")
+    numbers: dict = {"default_steps": default_steps, "seconds": times, "speedup": slow / fast}
+
+    if args.requests:
+        cold, lat = serve_latency(spec.model_dump(mode="json"), args.requests, args.threads, default_steps)
+        console.print(f"ikmo serve: cold start {cold:.2f} s; {len(lat)} requests: p50 {percentile(lat, 0.5):.3f} s, p95 {percentile(lat, 0.95):.3f} s")
+        numbers["serve"] = {"cold_start_s": cold, "latencies_s": lat}
+
+    if args.batches:
+        table = Table(title=f"throughput of the {label} schedule ({default_steps} steps, the README's motion)")
+        for col in ("batch", "seconds", "motions per second"):
+            table.add_column(col)
+        numbers["throughput"] = {}
+        for batch in args.batches:
+            start = time.perf_counter()
+            pipe.generate_spec(spec, samples=batch, options=options(default_steps))
+            secs = time.perf_counter() - start
+            table.add_row(str(batch), f"{secs:.2f}", f"{batch / secs:.2f}")
+            numbers["throughput"][batch] = batch / secs
+        console.print(table)
+    if args.json:
+        from ikmo.utils.atomic import write_text_atomic
+
+        write_text_atomic(args.json, json.dumps(numbers, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
