@@ -83,6 +83,28 @@ def test_control_training_on_a_base(dataset, tmp_path) -> None:
     assert any(p.abs().sum() > 0 for p in ckpt.controlnet.zero_out.parameters())
 
 
+@pytest.mark.parametrize("train_copy", [True, False])
+def test_the_controlnet_trains_its_copy_and_logs_diagnostics(dataset, tmp_path, train_copy) -> None:
+    """The copy of the encoder is trainable (it once was copied frozen from the frozen base);
+    the diagnostics log its gradient and the probe's pelvis ratios."""
+    import csv
+
+    base = train(_cfg(dataset, tmp_path / "base"), progress=False)
+    control = {"mode": "dual", "train_copy": train_copy}
+    run = train(_cfg(dataset, tmp_path / "ctrl", task="control", base=str(base.final), steps=4, diagnostics=True, control=control),
+                progress=False)  # fmt: skip
+    ckpt = Checkpoint.load(run.final)
+    copied = ckpt.controlnet.layers.state_dict()
+    original = Checkpoint.load(base.final).denoiser.layers.state_dict()
+    moved = any(not torch.equal(copied[k], original[k]) for k in original)
+    assert moved == train_copy
+    with (tmp_path / "ctrl" / "log.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert {"grad_copy", "grad_encoder_out", "grad_zero_out", "w_zero_out", "pelvis_ratio_t900", "pelvis_ratio_t100"} <= set(rows[0])
+    assert (float(rows[-1]["grad_copy"]) > 0) == train_copy
+    assert all(float(r["pelvis_ratio_t500"]) > 0 for r in rows)
+
+
 def test_control_task_without_a_base_is_an_error(dataset, tmp_path) -> None:
     with pytest.raises(ConfigError, match="--base"):
         train(_cfg(dataset, tmp_path / "x", task="control"), progress=False)

@@ -69,6 +69,15 @@ class ControlConfig:
     pose_rotation_deg: float = 15.0  # max random global pose rotation in training; 0 turns it off
     sparsity_levels: tuple[str, ...] = ("1", "2", "5", "25%", "100%")  # frame counts or shares of the length
     traj_scale: float = 2.0  # metres to encoder units: positions are divided by this
+    # The control encoders' last layer: "zero" (then encoder and zero_out both start at zero,
+    # and the encoder's gradient is exactly zero until zero_out has grown) or "default"
+    # (PyTorch's init: controls enter the copy at once; zero_out alone keeps a fresh
+    # ControlNet from changing the base model). See docs/training.md, "Why the ControlNet opens slowly".
+    encoder_init: str = "zero"
+    # Train the copy of the denoiser's encoder (the paper's ControlNet). Until 2026-12-17 the copy
+    # was frozen by mistake (it was copied from the frozen base, requires_grad and all): the
+    # shipped model's ControlNet trained only its control encoders and zero_out layers.
+    train_copy: bool = True
     extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -76,6 +85,8 @@ class ControlConfig:
             raise ValueError(f"control mode: expected 'dual' or 'single', got {self.mode!r}")
         if self.fusion not in ("sum", "concat"):
             raise ValueError(f"control fusion: expected 'sum' or 'concat', got {self.fusion!r}")
+        if self.encoder_init not in ("zero", "default"):
+            raise ValueError(f"control encoder_init: expected 'zero' or 'default', got {self.encoder_init!r}")
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)

@@ -20,6 +20,9 @@ from torch import nn
 from ikmo.model.config import ControlConfig, ModelConfig
 from ikmo.model.denoiser import MotionDenoiser, condition_token, key_padding
 
+# The denoiser parts the ControlNet copies (its trainable copy of the encoder).
+COPIED = ("input_proj", "time_embed", "text_proj", "layers")
+
 
 def zero_linear(dim: int) -> nn.Linear:
     layer = nn.Linear(dim, dim)
@@ -29,15 +32,16 @@ def zero_linear(dim: int) -> nn.Linear:
 
 
 class FrameEncoder(nn.Module):
-    """Per-frame MLP over ``[B, T, in_dim]`` controls; its last layer starts at zero so the
-    untrained encoder adds nothing."""
+    """Per-frame MLP over ``[B, T, in_dim]`` controls; with ``zero_init`` its last layer starts
+    at zero so the untrained encoder adds nothing."""
 
-    def __init__(self, in_dim: int, hidden: int, out_dim: int) -> None:
+    def __init__(self, in_dim: int, hidden: int, out_dim: int, zero_init: bool = True) -> None:
         super().__init__()
         self.net = nn.Sequential(nn.Linear(in_dim, hidden), nn.SiLU(), nn.Linear(hidden, hidden), nn.SiLU())
         self.out = nn.Linear(hidden, out_dim)
-        nn.init.zeros_(self.out.weight)
-        nn.init.zeros_(self.out.bias)
+        if zero_init:
+            nn.init.zeros_(self.out.weight)
+            nn.init.zeros_(self.out.bias)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.out(self.net(x))
@@ -53,12 +57,13 @@ class MotionControlNet(nn.Module):
         self.n_joints = n_joints
         d = model_cfg.latent_dim
         h = control_cfg.encoder_hidden
+        zero = control_cfg.encoder_init == "zero"
         if control_cfg.mode == "dual":
-            self.traj_encoder = FrameEncoder(4, h, d)  # xyz + valid
-            self.pose_encoder = FrameEncoder(3 * n_joints + 1, h, d)  # root-relative joints + valid
+            self.traj_encoder = FrameEncoder(4, h, d, zero)  # xyz + valid
+            self.pose_encoder = FrameEncoder(3 * n_joints + 1, h, d, zero)  # root-relative joints + valid
             self.fuse = nn.Linear(2 * d, d) if control_cfg.fusion == "concat" else None
         else:
-            self.hint_encoder = FrameEncoder(4 * n_joints, h, d)  # global xyz + valid per joint
+            self.hint_encoder = FrameEncoder(4 * n_joints, h, d, zero)  # global xyz + valid per joint
         # The trainable copy (filled by `from_denoiser`; random init otherwise).
         base = MotionDenoiser(model_cfg)
         self.input_proj = base.input_proj
@@ -72,8 +77,9 @@ class MotionControlNet(nn.Module):
     def from_denoiser(cls, base: MotionDenoiser, control_cfg: ControlConfig, n_joints: int) -> MotionControlNet:
         """A ControlNet whose copied parts start from ``base``'s weights."""
         net = cls(base.cfg, control_cfg, n_joints)
-        for name in ("input_proj", "time_embed", "text_proj", "layers"):
-            setattr(net, name, copy.deepcopy(getattr(base, name)))
+        for name in COPIED:
+            # A deep copy keeps requires_grad: a frozen base would give a frozen "trainable" copy.
+            setattr(net, name, copy.deepcopy(getattr(base, name)).requires_grad_(control_cfg.train_copy))
         return net
 
     def encode_controls(self, controls: dict[str, torch.Tensor]) -> torch.Tensor:

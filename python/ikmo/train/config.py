@@ -48,6 +48,7 @@ class TrainConfig:
     bf16: bool = False  # CPU autocast to bfloat16 (AMX/AVX512-BF16 machines)
     device: str = "auto"
     threads: int = 0  # torch threads; 0 = torch's default
+    diagnostics: bool = False  # control task: log gradient norms per part and the pelvis error with/without it
 
     def __post_init__(self) -> None:
         if self.task not in ("base", "control"):

@@ -167,6 +167,9 @@ def train(cfg: TrainConfig, *, progress: bool = True) -> RunResult:
         except ImportError:
             tb = None
     autocast = torch.autocast("cpu", dtype=torch.bfloat16) if cfg.bf16 and device.type == "cpu" else nullcontext()
+    if cfg.bf16 and device.type == "cpu" and main and not cpu_has_bf16():
+        print(f"warning: bf16 autocast is emulated on this CPU ({torch.backends.cpu.get_cpu_capability()}, no AVX512-BF16 "
+              "or AMX): a control step at batch 16 took 13 s instead of 0.9 s in fp32 here; pass --no-bf16")
     bar = tqdm(total=cfg.steps, initial=start, desc=f"train {cfg.task}", disable=not (progress and main), dynamic_ncols=True)
     module.train()
     running, last_loss, t0 = 0.0, float("nan"), time.time()
@@ -185,6 +188,7 @@ def train(cfg: TrainConfig, *, progress: bool = True) -> RunResult:
         ckpt.save(folder, extra=optimizer_to_files(optimizer, step, cfg.to_dict()))
 
     step = start
+    probe = None  # the diagnostics' fixed validation batch, made on first use
     for batch in loader:
         step = int(batch["step"])
         torch.manual_seed(cfg.seed * 7919 + step * 13 + sharding.rank)  # dropout
@@ -215,6 +219,14 @@ def train(cfg: TrainConfig, *, progress: bool = True) -> RunResult:
             loss = _masked_mse(pred.float(), x0, mask_d)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
+        diagnose = cfg.diagnostics and cfg.task == "control" and main and (step + 1) % cfg.log_every == 0
+        if diagnose:
+            from ikmo.train import diagnostics
+
+            found = diagnostics.grad_norms(module)
+            if probe is None:
+                probe = diagnostics.ControlProbe(cfg.data, encoder, control_cfg, schedule, mean, std, seed=cfg.seed)
+            found |= probe.measure(base, module)
         if cfg.grad_clip > 0:
             torch.nn.utils.clip_grad_norm_(trainable, cfg.grad_clip)
         optimizer.step()
@@ -227,6 +239,8 @@ def train(cfg: TrainConfig, *, progress: bool = True) -> RunResult:
             if done % cfg.log_every == 0 or done == cfg.steps:
                 n = (done % cfg.log_every) or cfg.log_every
                 row = {"step": done, "loss": running / n, "lr": _lr_at(cfg, step), "seconds": round(time.time() - t0, 2)}
+                if diagnose:
+                    row |= {k: round(v, 6) for k, v in found.items()}
                 log_rows.append(row)
                 running = 0.0
                 if tb is not None:
@@ -255,6 +269,15 @@ def train(cfg: TrainConfig, *, progress: bool = True) -> RunResult:
     return RunResult(out=out, final=final, steps=cfg.steps, last_loss=last_loss, stopped_at=stopped_at)
 
 
+def cpu_has_bf16() -> bool:
+    """Whether this CPU computes bfloat16 natively (AVX512-BF16 or AMX); elsewhere torch emulates it, slowly."""
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return torch.backends.cpu.get_cpu_capability() not in ("DEFAULT", "AVX2")
+    return any(f in flags for f in (" avx512_bf16", " amx_bf16"))
+
+
 def _budget_spent(cfg: TrainConfig, t0: float, sharding: Sharding, device: torch.device) -> bool:
     """Whether the wall-clock budget is used up; under DDP every rank gets rank 0's answer, so
     all stop after the same step."""
@@ -280,7 +303,8 @@ def _check_in_sync(module: torch.nn.Module, sharding: Sharding) -> None:
 
 def _write_csv(path: Path, rows: list[dict]) -> None:
     with atomic_path(path) as tmp, tmp.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=["step", "loss", "lr", "seconds"])
+        extra = sorted({k for r in rows for k in r} - {"step", "loss", "lr", "seconds"})  # diagnostics columns
+        writer = csv.DictWriter(f, fieldnames=["step", "loss", "lr", "seconds", *extra])
         writer.writeheader()
         writer.writerows(rows)
 
