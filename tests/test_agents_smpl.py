@@ -11,51 +11,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 
 pytest.importorskip("smplx", reason="needs smplx (pip install 'ikmo[smpl]')")
 
 from ikmo.agents import geometry as g
 from ikmo.agents.estimators import SmplPoseEstimator, finish_pose, upright
-from ikmo.agents.poses import library_pose
 from ikmo.errors import MissingResourceError, SpecError
-from ikmo.skeleton import HUMANML3D
-
-PARENTS = [*HUMANML3D.parents, 20, 21]  # SMPL's 24: hands hang off the wrists
+from tests.smpl_fixtures import smpl_fk, write_fake_smpl
 
 
 @pytest.fixture(scope="module")
 def model_file(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, np.ndarray]:
-    rest = np.zeros((24, 3))
-    rest[:22] = library_pose("t-pose")
-    rest[22] = rest[20] + [0.08, 0, 0]
-    rest[23] = rest[21] - [0.08, 0, 0]
-    V = 6890
-    v = np.zeros((V, 3))
-    v[:24] = rest
-    weights = np.zeros((V, 24))
-    weights[np.arange(24), np.arange(24)] = 1
-    weights[24:, 0] = 1
-    reg = np.zeros((24, V))
-    reg[np.arange(24), np.arange(24)] = 1
     path = tmp_path_factory.mktemp("smpl") / "SMPL_NEUTRAL.npz"
-    np.savez(
-        path, v_template=v, shapedirs=np.zeros((V, 3, 10)), posedirs=np.zeros((V, 3, 207)), J_regressor=reg,
-        weights=weights, kintree_table=np.array([[4294967295, *PARENTS[1:]], list(range(24))]), f=np.array([[0, 1, 2]]),
-    )  # fmt: skip
-    return path, rest
-
-
-def _fk(rest: np.ndarray, global_orient: np.ndarray, body_pose: np.ndarray) -> np.ndarray:
-    rots = [Rotation.from_rotvec(global_orient)] + [Rotation.from_rotvec(r) for r in body_pose.reshape(23, 3)]
-    world = [rots[0]]
-    out = np.zeros((24, 3))
-    out[0] = rest[0]
-    for j in range(1, 24):
-        p = PARENTS[j]
-        world.append(world[p] * rots[j])
-        out[j] = out[p] + world[p].apply(rest[j] - rest[p])
-    return out
+    return path, write_fake_smpl(path)
 
 
 def test_smpl_parameters_give_the_posed_joints(model_file: tuple[Path, np.ndarray]) -> None:
@@ -65,7 +33,7 @@ def test_smpl_parameters_give_the_posed_joints(model_file: tuple[Path, np.ndarra
     global_orient = np.array([np.pi, 0.0, 0.0]) + rng.normal(0, 0.05, 3)  # camera frame: upside down, as regressors output
     est = SmplPoseEstimator(path, camera_frame=True)
     joints = est.joints({"global_orient": global_orient, "body_pose": body_pose.reshape(-1), "betas": np.zeros(10)})
-    ref = _fk(rest, global_orient, body_pose)[:22]
+    ref = smpl_fk(rest, global_orient, body_pose)[:22]
     np.testing.assert_allclose(joints - joints[0], ref - ref[0], atol=1e-4)
 
     out = est.estimate({"global_orient": global_orient, "body_pose": body_pose}).pose
@@ -90,3 +58,33 @@ def test_smpl_parameter_files_and_errors(model_file: tuple[Path, np.ndarray], tm
     np.savez(bad, global_orient=np.zeros(3))
     with pytest.raises(SpecError, match="body_pose"):
         SmplPoseEstimator(path).estimate(bad)
+
+
+def test_smpl_export_reproduces_the_motion_through_smplx(model_file: tuple[Path, np.ndarray], tmp_path: Path) -> None:
+    """Parameters written by ``ikmo export --smpl``, played by smplx (SMPL's own skinning): a
+    motion made on the model's skeleton comes back exactly; the Z-up (AMASS) variant too."""
+    import torch
+
+    from ikmo.export.smpl import write_smpl
+
+    path, rest = model_file
+    rng = np.random.default_rng(3)
+    frames = [smpl_fk(rest, rng.normal(0, 0.4, 3), rng.normal(0, 0.3, 69) * np.repeat(np.arange(23) < 21, 3))[:22] for _ in range(6)]
+    joints = np.stack(frames) + np.array([0.5, 0.0, -1.0])
+    est = SmplPoseEstimator(path, camera_frame=False)
+    for up in ("y", "z"):
+        params = write_smpl(joints, tmp_path / f"m_{up}.npz", model=path, up=up)
+        with np.load(tmp_path / f"m_{up}.npz", allow_pickle=False) as z:
+            assert z["poses"].shape == (6, 72) and z["trans"].shape == (6, 3) and float(z["mocap_framerate"]) == 20.0
+        model = est._load()
+        with torch.no_grad():
+            out = model(global_orient=torch.as_tensor(params["poses"][:, :3]), body_pose=torch.as_tensor(params["poses"][:, 3:]),
+                        betas=torch.zeros(6, 10), transl=torch.as_tensor(params["trans"]))  # fmt: skip
+        played = out.joints[:, :22].numpy()
+        want = joints if up == "y" else joints @ np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]]).T
+        np.testing.assert_allclose(played, want, atol=2e-4)
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, v_template=np.zeros((3, 3)))
+    with pytest.raises(SpecError, match="not an SMPL model file"):
+        write_smpl(joints, tmp_path / "x.npz", model=bad)
+    assert not (tmp_path / "x.npz").exists()

@@ -217,7 +217,7 @@ def test_world_joint_positions(blender_run, name):
     pos = from_blender(np.array(rep["positions"]))
     assert pos.shape == joints.shape
     # Blender plays exactly the fitted skeleton ...
-    np.testing.assert_allclose(pos, fit_motion(joints).rig.joint_positions(), atol=1e-4)
+    np.testing.assert_allclose(pos, fit_motion(joints, symmetric=False).rig.joint_positions(), atol=1e-4)  # the importer's fit
     err = np.linalg.norm(pos - joints, axis=-1)
     if name == "real":  # ... which, for a real motion, is the source within 1 cm on every frame.
         assert err.max() < min(TOL_M, 1e-4), f"max {err.max():.2e} m"
@@ -234,7 +234,7 @@ def test_kit_motion_is_imported_in_metres(blender_run):
     assert rep["fps"] == pytest.approx(12.5)
     assert rep["frame_end"] == 196
     pos = from_blender(np.array(rep["positions"]))
-    fitted = fit_motion(MotionFile(joints=blender_run["kit"], skeleton="kit", fps=12.5))
+    fitted = fit_motion(MotionFile(joints=blender_run["kit"], skeleton="kit", fps=12.5), symmetric=False)
     np.testing.assert_allclose(pos, fitted.rig.joint_positions(), atol=1e-4)
 
 
@@ -260,7 +260,7 @@ def test_blender_reads_ikmo_bvh_and_glb(blender_run, kind):
     assert rep["range"][1] - rep["range"][0] == 169
     pos = from_blender(np.array(rep["positions"]))
     err = np.linalg.norm(pos - blender_run["real"], axis=-1)
-    assert err.max() < min(TOL_M, 1e-4), f"{kind}: max {err.max():.2e} m"
+    assert err.max() < TOL_M, f"{kind}: max {err.max():.2e} m"  # the exports' symmetric rest pose costs a few mm
 
 
 def _pixel_hsv(img: np.ndarray, proj: list[list[float]], radius: int = 2) -> list[np.ndarray]:

@@ -108,6 +108,10 @@ DRIVER = textwrap.dedent(
 
     run("server", server=job["server"])
     run("command", server=job["closed"], command=job["ikmo"], steps=job["steps"])
+    item = settings.images.add()
+    item.frame, item.filepath = 60, job["broken"]
+    run("server_error", server=job["server"])
+    settings.images.clear()
     run("no_server_no_command", server=job["closed"], command="/nonexistent/ikmo")
     scene.frame_end = 400
     run("too_long", server=job["server"])
@@ -131,6 +135,7 @@ def blender_generate(tmp_path_factory, request):
         real = z["real_joints"]
     tmp = tmp_path_factory.mktemp("blender_gen")
     MotionFile(joints=real).save(tmp / "real.npz")
+    (tmp / "broken.jpg").write_text("not a picture")
     port = _free_port()
     server = subprocess.Popen([sys.executable, "-m", "ikmo.cli", "serve", "--port", str(port), "--quiet"],
                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)  # fmt: skip
@@ -149,7 +154,7 @@ def blender_generate(tmp_path_factory, request):
         ikmo = shutil.which("ikmo") or str(Path(sys.executable).with_name("ikmo"))
         job = {"zip": str(build_addon(tmp / "addon.zip")), "addon": ADDON_NAME, "real": str(tmp / "real.npz"),
                "keyed": list(KEYED), "end": SCENE_END, "radius": RADIUS, "steps": 10, "server": url,
-               "closed": f"http://127.0.0.1:{_free_port()}", "ikmo": ikmo, "names": list(HUMANML3D.joint_names)}  # fmt: skip
+               "closed": f"http://127.0.0.1:{_free_port()}", "broken": str(tmp / "broken.jpg"), "ikmo": ikmo, "names": list(HUMANML3D.joint_names)}  # fmt: skip
         (tmp / "job.json").write_text(json.dumps(job))
         (tmp / "driver.py").write_text(DRIVER)
         env = {**os.environ, "BLENDER_USER_SCRIPTS": str(tmp / "user_scripts"), "BLENDER_USER_CONFIG": str(tmp / "user_config")}
@@ -193,16 +198,29 @@ def test_the_imported_motion_follows_the_curve_and_the_keyed_poses(blender_gener
     assert entry["markers"] == list(KEYED)
     joints = from_blender(np.array(entry["joints"]))  # [121, 22, 3], motion axes
     pelvis = joints[:, 0, [0, 2]]
-    assert np.abs(np.linalg.norm(pelvis, axis=1) - RADIUS).max() < 0.03  # on the path, between model frames too
+    off_path = np.abs(np.linalg.norm(pelvis, axis=1) - RADIUS)
+    print(f"{route}: pelvis off the circle mean {100 * off_path.mean():.2f} cm, max {100 * off_path.max():.2f} cm")
+    assert off_path.max() < 0.03  # on the path, between model frames too
     source = from_blender(np.array(blender_generate["out"]["source_keyed"]))
     for i, f in enumerate(KEYED):
+        # The keyed pose, facing as keyed, moved onto the path (Align): pelvis-relative joints.
         got, want = joints[f - 1] - joints[f - 1, :1], source[i] - source[i, :1]
-        # Align turns the pose to the path's heading: compare after the best turn about the vertical.
-        h = (got[:, [0, 2]].T @ want[:, [0, 2]])
-        u, _, vt = np.linalg.svd(h)
-        rot = (u @ vt).T
-        err = np.linalg.norm(got[:, [0, 2]] @ rot.T - want[:, [0, 2]], axis=1).mean() + np.abs(got[:, 1] - want[:, 1]).mean()
-        assert err < 0.03, (route, f, err)
+        err = np.linalg.norm(got - want, axis=-1)
+        print(f"{route}: keyed frame {f}: joints off mean {100 * err.mean():.2f} cm, max {100 * err.max():.2f} cm")
+        assert err.max() < 0.03, (route, f, err.mean(), err.max())  # every joint within 3 cm
+
+
+def test_the_server_and_the_command_give_the_same_joints(blender_generate) -> None:
+    out = blender_generate["out"]
+    a, b = np.array(out["server"]["joints"]), np.array(out["command"]["joints"])
+    print(f"server vs command: max {np.abs(a - b).max():.2e} m")
+    assert np.abs(a - b).max() < 1e-3  # same seed and steps: to a millimetre
+
+
+def test_a_server_error_shows_in_the_report(blender_generate) -> None:
+    entry = blender_generate["out"]["server_error"]
+    assert entry["result"] == ["CANCELLED"] and not entry["made"]
+    assert "ikmo serve" in entry["status"] and "broken.jpg" in entry["status"] and "not an image" in entry["status"]
 
 
 def test_bad_scenes_are_reported_and_import_nothing(blender_generate) -> None:

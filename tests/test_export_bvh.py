@@ -39,7 +39,8 @@ def test_real_motion_round_trip(parity, tmp_path, key):
     assert frame_time == pytest.approx(0.05)
     err = np.linalg.norm(back - joints, axis=-1)
     assert err.max() < TOL_M, f"max {err.max():.4f} m at frame/joint {np.unravel_index(err.argmax(), err.shape)}"
-    assert err.max() < 1e-4  # in practice: float rounding of the printed angles
+    # The file plays exactly the fitted rig (float rounding of the printed angles); the rig's
+    # symmetric rest pose is what costs the few millimetres against the source.
     np.testing.assert_allclose(back, fitted.rig.joint_positions(), atol=1e-4)
 
 

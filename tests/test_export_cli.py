@@ -30,8 +30,24 @@ def test_export_writes_every_format(motion_path, tmp_path):
     assert (out / "m.glb").read_bytes()[:4] == b"glTF"
     assert (out / "m.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "170 frames" in result.output
-    assert "max 0.000 cm" in result.output
+    max_cm = float(result.output.split("max ")[1].split(" cm")[0])
+    assert max_cm < 1.0  # the symmetric rest pose: within a centimetre of the motion
     assert sorted(p.name for p in out.iterdir()) == ["m.bvh", "m.glb", "m.png"]  # no temporary files left
+
+
+def test_export_on_a_named_rig_and_fbx(motion_path, tmp_path):
+    import importlib.util
+
+    args = ["export", str(motion_path), "--rig", "ue5", "--bvh", str(tmp_path / "u.bvh")]
+    if importlib.util.find_spec("bpy") is not None:
+        args += ["--fbx", str(tmp_path / "u.fbx")]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "ROOT pelvis" in (tmp_path / "u.bvh").read_text() and "JOINT thigh_l" in (tmp_path / "u.bvh").read_text()
+    if "--fbx" in args:
+        assert (tmp_path / "u.fbx").read_bytes()[:18] == b"Kaydara FBX Binary"
+    bad = runner.invoke(app, ["export", str(motion_path), "--rig", "maya", "--bvh", str(tmp_path / "x.bvh")])
+    assert bad.exit_code != 0 and "mixamo" in bad.output and not (tmp_path / "x.bvh").exists()
 
 
 def test_export_accepts_a_joints_array(parity, tmp_path):
@@ -59,3 +75,10 @@ def test_export_errors_are_clear(motion_path, tmp_path):
     assert "median" in result.output
     assert not (tmp_path / "x.bvh").exists()
     assert not (tmp_path / "x.glb").exists()
+
+
+def test_smpl_export_without_a_model_writes_nothing(motion_path, tmp_path):
+    result = runner.invoke(app, ["export", str(motion_path), "--bvh", str(tmp_path / "m.bvh"), "--smpl", str(tmp_path / "s.npz"),
+                                 "--smpl-model", str(tmp_path / "nowhere")])  # fmt: skip
+    assert result.exit_code == 2 and "SMPL model file not found" in result.output
+    assert not (tmp_path / "m.bvh").exists() and not (tmp_path / "s.npz").exists()

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from ikmo.export import fit_motion
 from ikmo.export.gltf import glb_bytes, write_glb
 from ikmo.motion_file import MotionFile
 from ikmo.skeleton import HUMANML3D
@@ -93,7 +94,8 @@ def test_real_motion_round_trip(parity, key):
     names = [doc["nodes"][j]["name"] for j in doc["skins"][0]["joints"]]
     assert names == list(HUMANML3D.joint_names)
     err = np.linalg.norm(pos - joints, axis=-1)
-    assert err.max() < min(TOL_M, 1e-4), f"max {err.max():.2e} m"
+    assert err.max() < TOL_M, f"max {err.max():.2e} m"  # the symmetric rest pose: a few mm
+    np.testing.assert_allclose(pos, fit_motion(joints).rig.joint_positions(), atol=1e-4)  # the file plays the fitted rig
 
 
 def test_skin_binds_the_mesh_to_the_moving_joints(parity):

@@ -66,7 +66,7 @@ def test_quaternions_are_sign_continuous():
 
 
 def test_rest_pose_is_a_tpose_with_real_lengths(parity):
-    fitted = fit_motion(parity["real_joints"])
+    fitted = fit_motion(parity["real_joints"], symmetric=False)
     rest = fitted.rig.rest_positions()
     names = HUMANML3D.joint_names
     ix = {n: i for i, n in enumerate(names)}
@@ -86,7 +86,9 @@ def test_rest_pose_is_a_tpose_with_real_lengths(parity):
 @pytest.mark.parametrize("lengths", ["mean", "first"])
 @pytest.mark.parametrize("key", ["real_joints", "variant_joints"])
 def test_real_motion_round_trips_exactly(parity, key, lengths):
-    fitted = fit_motion(parity[key], lengths=lengths)
+    """The fitter alone (the rest pose following the motion's own shape): exact to float rounding.
+    Exports default to a symmetric rest pose, a few millimetres off (tests/test_export_rigs.py)."""
+    fitted = fit_motion(parity[key], lengths=lengths, symmetric=False)
     err = fitted.errors()
     assert err.shape == (170, 22)
     assert err.max() < 1e-4, f"{key}: max {err.max():.2e} m"
@@ -97,7 +99,7 @@ def test_real_motion_round_trips_exactly(parity, key, lengths):
 
 def test_independent_rigid_motion_round_trips(rng):
     joints, offsets = random_rigid_motion(rng)
-    fitted = fit_motion(joints)
+    fitted = fit_motion(joints, symmetric=False)
     assert fitted.errors().max() < 1e-6
     np.testing.assert_allclose(np.linalg.norm(fitted.rig.offsets, axis=1), np.linalg.norm(offsets, axis=1), atol=1e-9)
 
@@ -106,7 +108,7 @@ def test_noisy_motion_error_is_bounded_by_the_length_mismatch(parity, rng):
     """With one fixed skeleton, length wobble cannot be reproduced; aiming each bone at its target keeps
     a single-child joint's error within its parent's error plus that bone's length mismatch."""
     joints = parity["real_joints"].astype(np.float64) + smooth_noise(rng, (170, 22, 3), 0.01)
-    fitted = fit_motion(joints)
+    fitted = fit_motion(joints, symmetric=False)
     err = fitted.errors()
     par = np.array(HUMANML3D.parents)
     skel = rig_skeleton(HUMANML3D)
@@ -119,12 +121,12 @@ def test_noisy_motion_error_is_bounded_by_the_length_mismatch(parity, rng):
             assert (err[:, c] <= bound).all(), HUMANML3D.joint_names[c]
     assert err.mean() < 0.02
     # The mean-length skeleton does at least as well on average as the first frame's.
-    assert err.mean() <= fit_motion(joints, lengths="first").errors().mean() + 1e-9
+    assert err.mean() <= fit_motion(joints, lengths="first", symmetric=False).errors().mean() + 1e-9
 
 
 def test_kit_is_converted_to_metres(parity):
     kit = parity["joints21"][0]
-    fitted = fit_motion(MotionFile(joints=kit, skeleton="kit", fps=KIT.fps))
+    fitted = fit_motion(MotionFile(joints=kit, skeleton="kit", fps=KIT.fps), symmetric=False)
     assert fitted.fps == KIT.fps
     assert np.linalg.norm(fitted.rig.offsets, axis=1).max() < 1.0  # metres, not millimetres
     np.testing.assert_allclose(fitted.joints, kit / 1000.0, rtol=1e-6)

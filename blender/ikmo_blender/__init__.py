@@ -243,12 +243,17 @@ class IKMO_OT_image_remove(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class IKMO_PT_generate(bpy.types.Panel):
-    bl_label = "ikmo: Generate"
-    bl_idname = "IKMO_PT_generate"
+class _SidebarPanel:
+    """Where ikmo's panels live: the 3D View's sidebar, tab "ikmo"."""
+
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
     bl_category = "ikmo"
+
+
+class IKMO_PT_generate(_SidebarPanel, bpy.types.Panel):
+    bl_label = "ikmo: Generate"
+    bl_idname = "IKMO_PT_generate"
 
     def draw(self, context):
         settings = context.scene.ikmo_generate
@@ -275,12 +280,9 @@ class IKMO_PT_generate(bpy.types.Panel):
                 col.label(text=settings.status[:80])
 
 
-class IKMO_PT_sidebar(bpy.types.Panel):
+class IKMO_PT_sidebar(_SidebarPanel, bpy.types.Panel):
     bl_label = "ikmo"
     bl_idname = "IKMO_PT_sidebar"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "ikmo"
 
     def draw(self, context):
         col = self.layout.column()

@@ -94,6 +94,7 @@ def write_outputs(
     glb: Path | None = None,
     png: Path | None = None,
     renderers: list[str] | None = None,
+    rig: str = "default",
 ) -> list[Path]:
     """Write every motion (and its exports) all-or-nothing; the renderer that drew each
     picture is appended to ``renderers`` when given."""
@@ -110,7 +111,7 @@ def write_outputs(
             if bvh is not None or glb is not None:
                 b = stack.enter_context(atomic_path(numbered(bvh, i, n))) if bvh else None
                 g = stack.enter_context(atomic_path(numbered(glb, i, n))) if glb else None
-                export_motion(motion, bvh=b, glb=g)
+                export_motion(motion, bvh=b, glb=g, rig=rig)
                 targets += [p for p in (numbered(bvh, i, n) if bvh else None, numbered(glb, i, n) if glb else None) if p]
             if png is not None:
                 p = stack.enter_context(atomic_path(numbered(png, i, n), suffix=".png"))

@@ -21,6 +21,7 @@ def generate(
     out: Path = typer.Option(Path("motion.npz"), "--out", "-o", help="Output .npz (numbered when --num-samples > 1)."),
     bvh: Path = typer.Option(None, "--bvh", help="Also write a BVH file."),
     glb: Path = typer.Option(None, "--glb", help="Also write a glTF binary (GLB)."),
+    rig: str = typer.Option("default", "--rig", help="Rig of the --bvh/--glb files: default | mixamo | smpl | ue5."),
     png: Path = typer.Option(None, "--png", help="Also render the paper-style figure."),
     model: Path = typer.Option(None, "--model", "-m", help="Checkpoint folder (default: the shipped model)."),
     variant: str = typer.Option(None, "--variant", help="A ControlNet variant stored with the checkpoint."),
@@ -52,6 +53,9 @@ def generate(
     console = Console(stderr=True, soft_wrap=True)
     try:
         set_threads(threads)
+        from ikmo.export.rigs import target_rig
+
+        target_rig(rig)  # a wrong name fails before any sampling
         motion_spec = build_spec(text, spec_path=spec, trajectory=trajectory, keyframes=keyframe, length=length)
         if not quiet:
             for w in motion_spec.warnings():
@@ -72,7 +76,7 @@ def generate(
             )
             motions = pipeline.generate_spec(motion_spec, samples=samples, options=options)
         renderers: list[str] = []
-        written = write_outputs(motions, out, bvh=bvh, glb=glb, png=png, renderers=renderers)
+        written = write_outputs(motions, out, bvh=bvh, glb=glb, png=png, renderers=renderers, rig=rig)
     except (IkmoError, ValueError, FileNotFoundError) as e:
         print_error(e)
         raise typer.Exit(2) from None

@@ -1,4 +1,5 @@
-"""BVH export: the fitted rig as a Biovision hierarchy, offsets in metres, Y up, the motion's frame rate.
+"""BVH export: the fitted rig as a Biovision hierarchy in the target rig's names, units and axes
+(the default: ikmo's names, metres, Y up), at the motion's frame rate.
 
 Every joint carries ``Zrotation Yrotation Xrotation`` (intrinsic, so the local rotation is
 ``Rz @ Ry @ Rx``, the usual mocap order); the root also carries its position. Leaves get an
@@ -33,7 +34,7 @@ def euler_channels(local_rotations: np.ndarray) -> np.ndarray:
 def bvh_text(source: FittedMotion | Any, *, precision: int = 6, **fit_kwargs: Any) -> str:
     """The BVH file of a motion (a :class:`FittedMotion`, ``MotionFile`` or joints array) as text."""
     fitted = as_fitted(source, **fit_kwargs)
-    rig = fitted.rig
+    rig = fitted.file_rig()
     skel = rig.skeleton
     names = skel.joint_names
     children = [skel.children(j) for j in range(skel.n_joints)]
@@ -57,7 +58,7 @@ def bvh_text(source: FittedMotion | Any, *, precision: int = 6, **fit_kwargs: An
         if not children[j]:
             lines.append(f"{pad}\tEnd Site")
             lines.append(f"{pad}\t{{")
-            lines.append(f"{pad}\t\tOFFSET {vec(_end_site(rig.offsets[j]))}")
+            lines.append(f"{pad}\t\tOFFSET {vec(_end_site(rig.offsets[j], fitted.target.units_per_metre, fitted.target.axes[:, 1]))}")
             lines.append(f"{pad}\t}}")
         lines.append(f"{pad}}}")
 
@@ -77,12 +78,13 @@ def bvh_text(source: FittedMotion | Any, *, precision: int = 6, **fit_kwargs: An
     return "\n".join(lines) + "\n"
 
 
-def _end_site(offset: np.ndarray) -> np.ndarray:
+def _end_site(offset: np.ndarray, units_per_metre: float = 1.0, up: np.ndarray | None = None) -> np.ndarray:
     """A leaf's end point: half its own bone onwards, at least 5 cm, so importers draw a visible bone."""
     length = float(np.linalg.norm(offset))
+    minimum = _END_SITE_MIN_M * units_per_metre
     if length < 1e-9:
-        return np.array([0.0, _END_SITE_MIN_M, 0.0])
-    return offset / length * max(0.5 * length, _END_SITE_MIN_M)
+        return (np.array([0.0, 1.0, 0.0]) if up is None else up) * minimum
+    return offset / length * max(0.5 * length, minimum)
 
 
 def write_bvh(source: FittedMotion | Any, path: str | Path, *, precision: int = 6, **fit_kwargs: Any) -> FittedMotion:

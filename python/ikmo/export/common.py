@@ -11,6 +11,7 @@ import numpy as np
 
 from ikmo.errors import NonFiniteError, ShapeError
 from ikmo.export.rig import Rig, RigSkeleton, fit_rig
+from ikmo.export.rigs import RIGS, TargetRig, target_rig
 from ikmo.motion_file import MotionFile
 from ikmo.skeleton import Skeleton, for_joint_count, resolve
 
@@ -36,6 +37,11 @@ class FittedMotion:
     traj: np.ndarray | None = None  # [T, 3] metres
     traj_mask: np.ndarray | None = None
     pose_mask: np.ndarray | None = None
+    target: TargetRig = RIGS["default"]  # names, units, axes and rest pose of the written files
+
+    def file_rig(self) -> Rig:
+        """The rig in the target's axes and units (BVH, FBX); ``rig`` stays in metres, Y up."""
+        return self.target.convert(self.rig)
 
     def errors(self) -> np.ndarray:
         """[T, J] distance (metres) between the rig's joints and the source joints."""
@@ -52,12 +58,17 @@ def fit_motion(
     skeleton: str | Skeleton | None = None,
     fps: float | None = None,
     lengths: str = "mean",
+    rig: str = "default",
+    symmetric: bool = True,
 ) -> FittedMotion:
     """Fit a rig to a :class:`MotionFile` or a joints array ``[T, J, 3]`` (skeleton units).
 
     ``skeleton`` defaults to the file's, or for an array the one with that many joints;
     ``fps`` to the file's or the skeleton's. Joints are converted to metres (KIT is in mm).
+    ``rig`` names the target (:data:`ikmo.export.rigs.RIGS`); its rest pose is made left/right
+    symmetric unless ``symmetric`` is off (then it follows the motion's own shape exactly).
     """
+    target = target_rig(rig)
     if lengths not in LENGTH_MODES:
         raise ShapeError(f"lengths: expected one of {LENGTH_MODES}, got {lengths!r}")
     extras: dict[str, Any] = {}
@@ -87,8 +98,11 @@ def fit_motion(
     joints_m = np.asarray(joints, dtype=np.float64) * scale
     if extras.get("traj") is not None:
         extras["traj"] = np.asarray(extras["traj"], dtype=np.float64) * scale
-    rig = fit_rig(joints_m, rig_skeleton(skel), lengths)
-    return FittedMotion(rig=rig, joints=joints_m, fps=fps, skeleton=skel, **extras)
+    if target.name != "default" and skel.name != "humanml3d":
+        raise ShapeError(f"rig {target.name!r}: named rigs map HumanML3D's 22 joints; this motion is {skel.name}")
+    tree = rig_skeleton(skel) if target.name == "default" else target.rest_skeleton(rig_skeleton(skel))
+    fitted = fit_rig(joints_m, tree, lengths, symmetric=symmetric)
+    return FittedMotion(rig=fitted, joints=joints_m, fps=fps, skeleton=skel, target=target, **extras)
 
 
 def export_motion(
@@ -97,13 +111,16 @@ def export_motion(
     bvh: str | Path | None = None,
     glb: str | Path | None = None,
     png: str | Path | None = None,
+    fbx: str | Path | None = None,
     lengths: str = "mean",
+    rig: str = "default",
 ) -> dict[str, Any]:
-    """Write any of BVH, GLB and a paper-style PNG for one motion; returns the fit's error summary.
+    """Write any of BVH, GLB, FBX (through Blender's exporter, needs ``bpy``) and a paper-style
+    PNG for one motion on the target ``rig``; returns the fit's error summary.
 
     This is what ``ikmo export`` and the ``--bvh/--glb`` flags of ``ikmo generate`` call.
     """
-    fitted = fit_motion(source, lengths=lengths)
+    fitted = fit_motion(source, lengths=lengths, rig=rig)
     written: list[str] = []
     if bvh is not None:
         from ikmo.export.bvh import write_bvh
@@ -115,6 +132,11 @@ def export_motion(
 
         write_glb(fitted, glb)
         written.append(str(glb))
+    if fbx is not None:
+        from ikmo.export.fbx import write_fbx
+
+        write_fbx(fitted, fbx)
+        written.append(str(fbx))
     if png is not None:
         from ikmo.render import render_motion_png
 

@@ -205,13 +205,56 @@ def _skew(k: np.ndarray) -> np.ndarray:
     )
 
 
-def fit_rig(joints: np.ndarray, skeleton: RigSkeleton, lengths: str | np.ndarray = "mean", *, fit_branches: bool = True) -> Rig:
+def mirror_pairs(names: Sequence[str]) -> list[tuple[int, int]]:
+    """(left, right) joint indices whose names differ only in a left/right word or suffix."""
+    index = {n: i for i, n in enumerate(names)}
+    pairs = []
+    for n, i in index.items():
+        for a, b in (("left", "right"), ("Left", "Right"), ("_l", "_r"), (".L", ".R")):
+            if a in n and n.replace(a, b) in index:
+                pairs.append((i, index[n.replace(a, b)]))
+                break
+    return pairs
+
+
+def symmetric_offsets(offsets: np.ndarray, names: Sequence[str], side_axis: int = 0) -> np.ndarray:
+    """Rest offsets made left/right symmetric: each pair becomes the mean of the left one and
+    the mirrored right one (mirrored across ``side_axis``), the bones between the sides (spine,
+    neck, head) lose their sideways part; lengths are kept."""
+    out = np.asarray(offsets, dtype=np.float64).copy()
+    lengths = np.linalg.norm(out, axis=-1)
+    flip = np.ones(3)
+    flip[side_axis] = -1.0
+    paired = set()
+    for left, right in mirror_pairs(names):
+        mean = 0.5 * (out[left] + out[right] * flip)
+        out[left], out[right] = mean, mean * flip
+        lengths[left] = lengths[right] = 0.5 * (lengths[left] + lengths[right])
+        paired |= {left, right}
+    for j in range(1, len(out)):
+        if j not in paired:
+            out[j, side_axis] = 0.0
+    norms = np.linalg.norm(out, axis=-1)
+    scale = np.where(norms > _EPS, lengths / np.maximum(norms, _EPS), 0.0)
+    return out * scale[:, None]
+
+
+def fit_rig(
+    joints: np.ndarray,
+    skeleton: RigSkeleton,
+    lengths: str | np.ndarray = "mean",
+    *,
+    fit_branches: bool = True,
+    symmetric: bool = False,
+) -> Rig:
     """Fit a rig to ``joints`` [T, J, 3] (metres).
 
     ``lengths`` is ``"mean"``, ``"first"`` or an explicit [J] array of bone lengths. With
     ``fit_branches`` the rest offsets of a branching joint's children are fitted to the motion
     (:func:`branch_rest`); without, they keep the skeleton's rest directions, which is right
     when the motion was built on that skeleton (HumanML3D's target skeleton, for instance).
+    With ``symmetric`` the rest pose is made left/right symmetric (:func:`symmetric_offsets`):
+    the clean rest pose other tools expect; the rotations then absorb the motion's asymmetry.
     """
     joints = np.asarray(joints, dtype=np.float64)
     n = skeleton.n_joints
@@ -231,6 +274,8 @@ def fit_rig(joints: np.ndarray, skeleton: RigSkeleton, lengths: str | np.ndarray
         kids = skeleton.children(j)
         if len(kids) >= 2:
             offsets[kids] = branch_rest(joints[:, kids] - joints[:, j : j + 1], offsets[kids])
+    if symmetric:
+        offsets = symmetric_offsets(offsets, skeleton.joint_names)
 
     t = joints.shape[0]
     glob = np.empty((t, n, 3, 3))
