@@ -78,6 +78,16 @@ DRIVER = textwrap.dedent(
     out["request"] = {"length": request.spec["length"], "frames": [k["frame"] for k in request.spec["keyframes"]],
                       "points": request.spec["trajectory"]["points"], "notes": request.notes}
 
+    # A curve with an evaluation-time animation: the whole path by scene frame 61, then still.
+    data = curve.data
+    data.eval_time = 0.0
+    data.keyframe_insert("eval_time", frame=1)
+    data.eval_time = data.path_duration
+    data.keyframe_insert("eval_time", frame=61)
+    timed = gen.build_request(bpy.context, settings)
+    out["timed"] = {"points": timed.spec["trajectory"]["points"], "notes": timed.notes}
+    data.animation_data_clear()
+
     # The job on its worker thread, polled as the panel's timer does.
     job_obj = gen.GenerateJob(request, job["server"], "ikmo").start()
     seen = []
@@ -179,6 +189,16 @@ def test_request_maps_the_scene_to_model_frames(blender_generate) -> None:
     steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
     assert steps.max() / steps.min() < 1.1  # timed uniformly along the curve
     assert any("24 fps" in n for n in req["notes"])
+
+
+def test_an_animated_evaluation_time_times_the_path(blender_generate) -> None:
+    timed = blender_generate["out"]["timed"]
+    points = np.array(timed["points"])
+    uniform = np.array(blender_generate["out"]["request"]["points"])
+    assert any("evaluation-time animation" in n for n in timed["notes"])
+    # Scene frame 61 is model frame 50: the circle is closed there and the pelvis stays put after.
+    assert np.linalg.norm(points[50] - points[0]) < 0.02 and np.abs(points[50:] - points[50]).max() < 1e-4
+    assert np.linalg.norm(points[25] - uniform[50]) < 0.3  # half-way round by frame 25 (eased, so roughly)
 
 
 def test_the_worker_thread_reports_progress(blender_generate) -> None:

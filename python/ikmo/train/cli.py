@@ -66,6 +66,8 @@ def control(
     bf16: bool = typer.Option(None, "--bf16/--no-bf16"),
     device: str = typer.Option(None),
     budget: str = _BUDGET,
+    diagnostics: bool = typer.Option(None, "--diagnostics/--no-diagnostics", help="Log gradient norms per part and the probe's pelvis ratios."),
+    log_every: int = typer.Option(None, "--log-every"),
 ) -> None:
     """Train the Motion ControlNet and its encoders on a frozen base model."""
     control_cfg = {}
@@ -75,7 +77,7 @@ def control(
         control_cfg["pose_rotation_deg"] = rotation
     _run("control", config, data=_s(data), base=_s(base), out=_s(out), control=control_cfg or None, steps=steps,
          batch_size=batch_size, lr=lr, seed=seed, num_workers=num_workers, save_every=save_every, bf16=bf16, device=device,
-         budget=budget)
+         budget=budget, diagnostics=diagnostics, log_every=log_every)
 
 
 @train_app.command("assemble")
