@@ -8,7 +8,10 @@ zero-initialised outputs) and the x0 pelvis error with and without the ControlNe
 A variant is dash-separated words: ``zero`` (encoders' last layers and zero_out both start at
 zero, the shipped recipe) or ``default`` (encoders' last layers at PyTorch's init; zero_out
 alone starts at zero); ``frozen``: the copy of the denoiser's encoder is not trained (how the
-shipped model was trained, by mistake); ``lr10``: 10× the learning rate.
+shipped model was trained, by mistake); ``lr10``: 10× the learning rate; ``pos``: the position
+loss on the predicted x0 (``traj_loss`` and ``pose_loss`` 1.0, train/control_loss.py); ``vel``: the
+Trajectory Encoder also reads the path's velocity (``traj_velocity``); ``root20``: the feature MSE
+weights the root's dims 20× (``root_loss_weight``).
 """
 
 from __future__ import annotations
@@ -35,7 +38,10 @@ def run(variant: str, args: argparse.Namespace, root: Path) -> list[dict[str, st
         RECIPE, task="control", base=str(assets_dir() / "default"), out=str(root / variant), data=args.data,
         steps=args.steps, batch_size=args.batch_size, log_every=args.log_every, save_every=args.steps, warmup=args.warmup,
         lr=0.0002 * (10 if "lr10" in words else 1), num_workers=0, diagnostics=True, bf16=args.bf16,
-        control={"mode": "dual", "pose_rotation_deg": 15.0, "encoder_init": init, "train_copy": "frozen" not in words},
+        traj_loss=1.0 if "pos" in words else 0.0, pose_loss=1.0 if "pos" in words else 0.0,
+        root_loss_weight=20.0 if "root20" in words else 1.0,
+        control={"mode": "dual", "pose_rotation_deg": 15.0, "encoder_init": init, "train_copy": "frozen" not in words,
+                 "traj_velocity": "vel" in words},
     )  # fmt: skip
     train(cfg, progress=True)
     with open(root / variant / "log.csv") as f:
@@ -58,8 +64,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(args.out or tmp)
         logs = {v: run(v, args, root) for v in args.variants}
-    cols = ("step", "loss", "grad_encoder_out", "grad_encoder", "grad_copy", "grad_zero_out", "w_zero_out",
-            "pelvis_ratio_t900", "pelvis_ratio_t500", "pelvis_ratio_t100")
+    cols = ("step", "loss", "loss_traj", "loss_pose", "grad_encoder_out", "grad_encoder", "grad_copy", "grad_zero_out", "w_zero_out",
+            "pelvis_ratio_t900", "pelvis_ratio_t500", "pelvis_ratio_t100", "pelvis_err_t500")
     for variant, rows in logs.items():
         table = Table(title=f"{variant}: {args.steps} steps at batch {args.batch_size}")
         for c in cols:

@@ -67,10 +67,12 @@ def _assert_bitwise_equal(x, y) -> None:
         assert u.tobytes() == v.tobytes()
 
 
-def test_the_mask_is_the_last_optional_argument() -> None:
+def test_the_mask_and_the_joint_paths_are_the_trailing_optional_arguments() -> None:
+    """Added after every older argument, so positional callers of earlier builds still work."""
+    tail = ["pose_joint_mask", "world_path", "world_path_mask", "body_path", "body_path_mask"]
     for fn in (_kin.guidance_loss_grad, _kin.guidance_descend):
-        last = list(inspect.signature(fn).parameters.values())[-1]
-        assert last.name == "pose_joint_mask" and last.default is None
+        params = list(inspect.signature(fn).parameters.values())[-len(tail):]
+        assert [p.name for p in params] == tail and all(p.default is None for p in params)
 
 
 def test_no_mask_and_an_all_true_mask_are_bit_identical() -> None:

@@ -105,6 +105,38 @@ def test_the_controlnet_trains_its_copy_and_logs_diagnostics(dataset, tmp_path, 
     assert all(float(r["pelvis_ratio_t500"]) > 0 for r in rows)
 
 
+def test_the_position_loss_root_weight_and_path_velocity_train_and_are_logged(dataset, tmp_path) -> None:
+    """The control task's options of the model issue's experiments: the position loss on the
+    predicted x0 is logged per term, and a Trajectory Encoder reading the path's velocity loads back."""
+    import csv
+
+    base = train(_cfg(dataset, tmp_path / "base"), progress=False)
+    control = {"mode": "dual", "traj_velocity": True}
+    run = train(_cfg(dataset, tmp_path / "ctrl", task="control", base=str(base.final), steps=4, control=control,
+                     traj_loss=1.0, pose_loss=0.5, root_loss_weight=20.0), progress=False)  # fmt: skip
+    with (tmp_path / "ctrl" / "log.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert all(float(r["loss_traj"]) > 0 and float(r["loss_pose"]) >= 0 for r in rows)
+    ckpt = Checkpoint.load(run.final)
+    assert ckpt.control_cfg.traj_velocity and ckpt.controlnet.traj_encoder.net[0].in_features == 8
+    with pytest.raises(ConfigError, match="root_loss_weight"):
+        _cfg(dataset, tmp_path / "x", root_loss_weight=-1.0)
+
+
+def test_the_path_through_sparse_points_is_linear_between_and_held_outside() -> None:
+    from ikmo.control import interpolate_path
+
+    points = torch.zeros(1, 7, 3)
+    points[0, 2, 0], points[0, 5, 0] = 2.0, 5.0
+    mask = torch.zeros(1, 7, dtype=torch.bool)
+    mask[0, [2, 5]] = True
+    path, gap = interpolate_path(points, mask)
+    assert path[0, :, 0].tolist() == [2, 2, 2, 3, 4, 5, 5]
+    assert gap[0].tolist() == [2, 1, 0, 1, 1, 0, 1]
+    path, gap = interpolate_path(points, torch.zeros_like(mask))
+    assert path.abs().sum() == 0 and gap.min() == 7
+
+
 def test_control_task_without_a_base_is_an_error(dataset, tmp_path) -> None:
     with pytest.raises(ConfigError, match="--base"):
         train(_cfg(dataset, tmp_path / "x", task="control"), progress=False)

@@ -30,25 +30,43 @@ class Controls:
     ``joint_mask`` says which joints of a keyframe pose are targets: joints an image estimator
     only guessed, or that the user left free, are False and pull on nothing (the pose loss
     averages over the joints left in; the encoders see zeros there). It defaults to every
-    joint; it only matters on keyframe frames."""
+    joint; it only matters on keyframe frames.
+
+    Joint paths (optional, ``[B,T,J,3]`` targets with ``[B,T,J]`` masks): ``world_path`` puts
+    any joint at a world position (a foot on a stepping stone), ``body_path`` relative to the
+    pelvis and its heading (x left, y up from the pelvis, z forward: a wrist drawing a circle in
+    front of the chest while walking); the pelvis cannot have a body path. Motion Optimization
+    counts them with the trajectory (``L_traj`` is the mean over every path target)."""
 
     traj: torch.Tensor
     traj_mask: torch.Tensor
     poses: torch.Tensor
     pose_mask: torch.Tensor
     joint_mask: torch.Tensor | None = None
+    world_path: torch.Tensor | None = None
+    world_path_mask: torch.Tensor | None = None
+    body_path: torch.Tensor | None = None
+    body_path_mask: torch.Tensor | None = None
 
     def __post_init__(self) -> None:
         b, t = self.traj_mask.shape
         j = self.poses.shape[2] if self.poses.ndim == 4 else -1
         if self.joint_mask is None:
             self.joint_mask = torch.ones(b, t, max(j, 0), dtype=torch.bool, device=self.poses.device)
-        for name, arr, shape in (
+        checks = [
             ("traj", self.traj, (b, t, 3)),
             ("pose_mask", self.pose_mask, (b, t)),
             ("poses", self.poses, (b, t, j, 3)),
             ("joint_mask", self.joint_mask, (b, t, j)),
-        ):
+        ]
+        for kind in ("world_path", "body_path"):
+            target, mask = getattr(self, kind), getattr(self, f"{kind}_mask")
+            if (target is None) != (mask is None):
+                raise ShapeError(f"controls.{kind} and controls.{kind}_mask: give both or neither")
+            if target is not None:
+                checks += [(kind, target, (b, t, j, 3)), (f"{kind}_mask", mask, (b, t, j))]
+                setattr(self, f"{kind}_mask", mask.bool())
+        for name, arr, shape in checks:
             if tuple(arr.shape) != shape:
                 raise ShapeError(f"controls.{name}: expected {list(shape)}, got {list(arr.shape)}")
         self.traj_mask = self.traj_mask.bool()
@@ -56,10 +74,42 @@ class Controls:
         self.joint_mask = self.joint_mask.bool()
         if bool((self.pose_mask & ~self.joint_mask[..., 0]).any()):
             raise SpecError("controls.joint_mask: the pelvis of a keyframe cannot be left out (Align places the pose by it)")
+        if self.body_path_mask is not None and bool(self.body_path_mask[..., 0].any()):
+            raise SpecError("controls.body_path: the pelvis cannot have a body-relative path (the body frame is the pelvis's)")
         seen = self.pose_mask[..., None] & self.joint_mask
-        for name, arr, mask in (("traj", self.traj, self.traj_mask), ("poses", self.poses, seen)):
-            if not torch.isfinite(arr[mask]).all():
+        for name, arr, mask in (("traj", self.traj, self.traj_mask), ("poses", self.poses, seen),
+                                ("world_path", self.world_path, self.world_path_mask),
+                                ("body_path", self.body_path, self.body_path_mask)):  # fmt: skip
+            if arr is not None and not torch.isfinite(arr[mask]).all():
                 raise SpecError(f"controls.{name}: NaN or infinity at a controlled frame")
+
+    @property
+    def has_paths(self) -> bool:
+        """Whether any joint-path target is set."""
+        return any(m is not None and bool(m.any()) for m in (self.world_path_mask, self.body_path_mask))
+
+    @property
+    def path_frames(self) -> torch.Tensor:
+        """``[B, T]`` frames with a joint-path target (world or body frame)."""
+        out = torch.zeros_like(self.traj_mask)
+        for m in (self.world_path_mask, self.body_path_mask):
+            if m is not None:
+                out = out | m.any(dim=-1)
+        return out
+
+    def leg_path_frames(self, leg_joints: tuple[int, ...]) -> torch.Tensor:
+        """``[B, T]`` frames where a joint of ``leg_joints`` has a joint-path target: frames foot
+        clean-up must leave alone, as it does keyframes."""
+        out = torch.zeros_like(self.traj_mask)
+        for m in (self.world_path_mask, self.body_path_mask):
+            if m is not None:
+                out = out | m[..., list(leg_joints)].any(dim=-1)
+        return out
+
+    def path_arrays(self) -> dict[str, torch.Tensor]:
+        """The joint-path tensors that are set, by their field names (for the kernels)."""
+        names = ("world_path", "world_path_mask", "body_path", "body_path_mask")
+        return {n: getattr(self, n) for n in names if getattr(self, n) is not None}
 
     @property
     def batch(self) -> int:
@@ -74,15 +124,23 @@ class Controls:
         """``[B, T, J]`` the joints that are keyframe targets: keyframe frames and joints in ``joint_mask``."""
         return self.pose_mask[..., None] & self.joint_mask
 
-    def _arrays(self) -> tuple[torch.Tensor, ...]:
-        return (self.traj, self.traj_mask, self.poses, self.pose_mask, self.joint_mask)
+    def _arrays(self) -> tuple[torch.Tensor | None, ...]:
+        return (self.traj, self.traj_mask, self.poses, self.pose_mask, self.joint_mask,
+                self.world_path, self.world_path_mask, self.body_path, self.body_path_mask)  # fmt: skip
+
+    def _map(self, f) -> Controls:
+        return Controls(*(None if x is None else f(x) for x in self._arrays()))
 
     def to(self, device: torch.device | str) -> Controls:
-        return Controls(*(x.to(device) for x in self._arrays()))
+        return self._map(lambda x: x.to(device))
 
     def repeat(self, n: int) -> Controls:
         """Each element repeated ``n`` times along the batch (for CFG or several seeds)."""
-        return Controls(*(x.repeat_interleave(n, dim=0) for x in self._arrays()))
+        return self._map(lambda x: x.repeat_interleave(n, dim=0))
+
+    def select(self, rows: list[int] | torch.Tensor) -> Controls:
+        """The batch elements ``rows``."""
+        return self._map(lambda x: x[rows])
 
     def without_traj(self) -> Controls:
         return replace(self, traj_mask=torch.zeros_like(self.traj_mask))
@@ -209,6 +267,28 @@ def sample_training_controls(
     )
 
 
+def interpolate_path(points: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``points [B, T, 3]`` given where ``mask [B, T]`` is set → the path through them ``[B, T, 3]``
+    (linear between given points, held before the first and after the last; zeros where none is
+    given) and each frame's distance in frames to the nearest given point ``[B, T]`` (``T`` where
+    none is)."""
+    b, t = mask.shape
+    frame = torch.arange(t, device=mask.device).expand(b, t)
+    big = torch.full_like(frame, t)
+    prev = torch.where(mask, frame, torch.full_like(frame, -1)).cummax(dim=1).values
+    nxt = torch.where(mask, frame, big).flip(1).cummin(dim=1).values.flip(1)
+    has_prev, has_next = prev >= 0, nxt < t
+    lo = torch.where(has_prev, prev, torch.where(has_next, nxt, torch.zeros_like(frame)))
+    hi = torch.where(has_next, nxt, lo)
+    span = (hi - lo).clamp(min=1).to(points.dtype)
+    w = ((frame - lo).to(points.dtype) / span).clamp(0, 1)[..., None]
+    gather = lambda idx: torch.gather(points, 1, idx[..., None].expand(b, t, points.shape[-1]))  # noqa: E731
+    path = gather(lo) * (1 - w) + gather(hi) * w
+    gap = torch.minimum(torch.where(has_prev, frame - prev, big), torch.where(has_next, nxt - frame, big))
+    any_point = mask.any(dim=1, keepdim=True)
+    return path * any_point[..., None].to(points.dtype), gap
+
+
 def encoder_inputs(controls: Controls, skeleton: Skeleton, cfg: ControlConfig) -> dict[str, torch.Tensor]:
     """The ControlNet's inputs: per-frame ``traj_input [B,T,4]`` and ``pose_input [B,T,3J+1]``
     (dual mode) or ``hint_input [B,T,4J]`` (single mode), zero where a frame is uncontrolled."""
@@ -218,6 +298,12 @@ def encoder_inputs(controls: Controls, skeleton: Skeleton, cfg: ControlConfig) -
     targets = controls.pose_targets  # joints left out of a keyframe read as zeros
     if cfg.mode == "dual":
         traj = torch.cat([controls.traj / scale * tm, tm], dim=-1)
+        if cfg.traj_velocity:
+            path, gap = interpolate_path(controls.traj * tm, controls.traj_mask)
+            # metres per second over the encoder's scale; the gap in seconds, at most 1
+            velocity = torch.diff(path, dim=1, append=path[:, -1:]) * skeleton.fps / scale
+            seconds = (gap.to(traj.dtype) / skeleton.fps).clamp(max=1.0)[..., None]
+            traj = torch.cat([traj, velocity, seconds], dim=-1)
         local = (controls.poses - controls.poses[:, :, :1]) / skeleton.units_per_metre
         local = local * targets[..., None].to(local.dtype)
         pose = torch.cat([local.flatten(2), pm[..., None]], dim=-1)

@@ -14,9 +14,13 @@ and whose planted feet may slide. Finishing makes one motion that every output a
 3. **Pelvis on its path** (:func:`pin_pelvis`): where Motion Optimization left the pelvis
    off a trajectory point, the body is translated onto it, the correction fading out over the
    neighbouring frames (``meta["pelvis_correction_m"]`` in a motion file says how far).
-4. **Foot clean-up** (:func:`ikmo.postprocess.fix_foot_skating`, HumanML3D): grounded feet
-   pinned by two-bone IK, which keeps bone lengths; the pelvis and keyframe frames do not move.
-5. **Features from the final joints** (:func:`features_for_joints`): the sampler's heading;
+4. **Joint paths reached** (:func:`ikmo.reach.reach_paths`): each joint with a path target
+   bent onto it by its limb (FABRIK, bones kept), body-frame targets placed by the pelvis and
+   the sampler's heading; the skeleton fitted again and the pelvis pinned again after it.
+5. **Foot clean-up** (:func:`ikmo.postprocess.fix_foot_skating`, HumanML3D): grounded feet
+   pinned by two-bone IK, which keeps bone lengths; the pelvis, keyframe frames and frames
+   with a path target on a leg do not move.
+6. **Features from the final joints** (:func:`features_for_joints`): the sampler's heading;
    the root velocities and height, root-relative positions and local velocities recomputed
    from the final joints in that heading; rotations and contacts from HumanML3D's
    processing of the final joints. Recovering the features gives back the joints.
@@ -33,8 +37,12 @@ import torch
 from ikmo import kinematics
 from ikmo.diffusion.guidance import interpolate_sources, nearest_sources
 from ikmo.export.rig import RigSkeleton, branch_rest, fit_rig, kabsch
-from ikmo.postprocess import fix_foot_skating
+from ikmo.postprocess import LEGS, fix_foot_skating
+from ikmo.reach import body_to_world, reach_paths
 from ikmo.skeleton import Skeleton
+
+#: The joints foot clean-up moves (HumanML3D's hips, knees, ankles and toes).
+LEG_JOINTS: tuple[int, ...] = tuple(sorted(j for leg in LEGS.values() for j in leg))
 
 
 @dataclass(frozen=True)
@@ -222,6 +230,30 @@ def features_for_joints(joints: np.ndarray, features: np.ndarray, skeleton: Skel
     return out
 
 
+def path_targets(
+    joints: np.ndarray,
+    features: np.ndarray,
+    world_path: np.ndarray | None,
+    world_path_mask: np.ndarray | None,
+    body_path: np.ndarray | None,
+    body_path_mask: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(targets [T, J, 3], mask [T, J])`` every joint-path target in the world: body-frame
+    ones placed by the motion's pelvis and the sampler's heading (the finished features keep
+    it); a world target wins where both frames set the same joint and frame."""
+    targets = np.zeros(joints.shape, np.float64)
+    mask = np.zeros(joints.shape[:2], bool)
+    if body_path is not None and body_path_mask is not None:
+        heading, _ = kinematics.root_rotation_and_position(torch.from_numpy(np.asarray(features, np.float32)))
+        world = body_to_world(np.asarray(body_path, np.float64), joints[:, 0].astype(np.float64), heading.numpy().astype(np.float64))
+        m = np.asarray(body_path_mask, bool)
+        targets[m], mask = world[m], mask | m
+    if world_path is not None and world_path_mask is not None:
+        m = np.asarray(world_path_mask, bool)
+        targets[m], mask = np.asarray(world_path, np.float64)[m], mask | m
+    return targets, mask
+
+
 def finish_motion(
     features: np.ndarray,
     skeleton: Skeleton,
@@ -231,12 +263,18 @@ def finish_motion(
     poses: np.ndarray | None = None,
     pose_mask: np.ndarray | None = None,
     joint_mask: np.ndarray | None = None,
+    world_path: np.ndarray | None = None,
+    world_path_mask: np.ndarray | None = None,
+    body_path: np.ndarray | None = None,
+    body_path_mask: np.ndarray | None = None,
     options: FinishOptions | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(features [T, D], joints [T, J, 3])`` of the finished motion from the sampler's
     de-normalised ``features [T, D]``, for the trajectory points ``traj [T, 3]`` at
     ``traj_mask [T]`` and the keyframe ``poses [T, J, 3]`` at ``pose_mask [T]`` (their joints
-    in ``joint_mask [T, J]``: a joint left out does not shape the skeleton)."""
+    in ``joint_mask [T, J]``: a joint left out does not shape the skeleton). Frames where a leg
+    joint has a joint-path target (``world_path``/``body_path`` with their masks ``[T, J]``)
+    are left to Motion Optimization by the foot clean-up, as keyframes are."""
     opts = options or FinishOptions()
     features = np.asarray(features, np.float32)
     if features.ndim != 2 or features.shape[1] != skeleton.feature_dim or features.shape[0] < 2:
@@ -252,9 +290,18 @@ def finish_motion(
         joints = rigid_joints(joints, skeleton, shapes, seen)  # the bent chest and pelvis made rigid again
     if traj is not None and traj_mask is not None:
         joints = pin_pelvis(joints, traj, traj_mask)
+    targets, targeted = path_targets(joints, features, world_path, world_path_mask, body_path, body_path_mask)
+    if targeted.any():
+        joints = rigid_joints(reach_paths(joints, skeleton, targets, targeted), skeleton, shapes, seen)
+        if traj is not None and traj_mask is not None:
+            joints = pin_pelvis(joints, traj, traj_mask)
     if opts.foot_cleanup and skeleton.name == "humanml3d":
-        joints = fix_foot_skating(joints, features[:, skeleton.slices.contacts], skeleton=skeleton, fixed=keyframes)
+        fixed = np.zeros(len(joints), bool) if keyframes is None else keyframes.copy()
+        for mask in (world_path_mask, body_path_mask):
+            if mask is not None:
+                fixed |= np.asarray(mask, bool)[:, list(LEG_JOINTS)].any(axis=-1)
+        joints = fix_foot_skating(joints, features[:, skeleton.slices.contacts], skeleton=skeleton, fixed=fixed)
     return features_for_joints(joints, features, skeleton), joints
 
 
-__all__ = ["FinishOptions", "features_for_joints", "finish_motion", "pin_pelvis", "rest_offsets", "rigid_joints", "snap_keyframes", "spread"]
+__all__ = ["LEG_JOINTS", "FinishOptions", "features_for_joints", "finish_motion", "pin_pelvis", "rest_offsets", "rigid_joints", "snap_keyframes", "spread"]

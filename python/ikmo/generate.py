@@ -30,16 +30,24 @@ def build_spec(
     trajectory: str | None = None,
     keyframes: Sequence[str] = (),
     length: int | None = None,
+    joint_paths: Sequence[str] = (),
+    body_paths: Sequence[str] = (),
 ) -> MotionSpec:
     """The spec of one call: ``spec_path`` if given (``text`` then overrides its prompt, and
-    ``keyframes`` are added to its own), else planned offline from the words, the inline trajectory and ``SRC@FRAME`` keyframes."""
+    ``keyframes`` are added to its own), else planned offline from the words, the inline
+    trajectory and ``SRC@FRAME`` keyframes; ``JOINT:FILE`` joint paths (world frame) and body
+    paths (body frame) are added to either."""
+    from ikmo.joint_paths import add_paths, load_joint_path
+
+    for arg in (*joint_paths, *body_paths):
+        load_joint_path(arg)  # a bad path file fails before any planning
     if spec_path is not None:
         from ikmo.agents.keyframes import add_keyframes, parse_keyframe_arg
 
         spec = MotionSpec.load(spec_path)
         if text:
             spec = MotionSpec.from_data({**spec.model_dump(mode="json"), "prompt": text}, where=str(spec_path))
-        return add_keyframes(spec, [parse_keyframe_arg(k) for k in keyframes])
+        return add_paths(add_keyframes(spec, [parse_keyframe_arg(k) for k in keyframes]), list(joint_paths), list(body_paths))
     if not text:
         from ikmo.errors import SpecError
 
@@ -48,7 +56,7 @@ def build_spec(
     from ikmo.agents.planner import PlanInputs, plan
 
     inputs = PlanInputs(keyframes=[parse_keyframe_arg(k) for k in keyframes])
-    return plan(text, inputs, trajectory=trajectory, length=length)
+    return add_paths(plan(text, inputs, trajectory=trajectory, length=length), list(joint_paths), list(body_paths))
 
 
 @dataclass

@@ -27,7 +27,7 @@ from ikmo.diffusion import (
     plant_feet,
 )
 from ikmo.errors import CheckpointError, ShapeError
-from ikmo.finish import FinishOptions, finish_motion
+from ikmo.finish import LEG_JOINTS, FinishOptions, finish_motion
 from ikmo.model.checkpoint import Checkpoint
 from ikmo.paths import assets_dir
 from ikmo.text import TextEncoder, load_text_encoder
@@ -183,7 +183,7 @@ class IKMoPipeline:
         raw = (x * self.std + self.mean).cpu().numpy().astype(np.float32)
         raw_joints = kinematics.recover_joints(raw, skeleton=self.skeleton)
         features, joints = raw.copy(), raw_joints.copy()
-        names = ("traj", "traj_mask", "poses", "pose_mask", "joint_mask")
+        names = ("traj", "traj_mask", "poses", "pose_mask", "joint_mask", *controls.path_arrays())
         arrays = {k: getattr(controls, k).cpu().numpy() for k in names}
         finish = FinishOptions(foot_cleanup=opts.foot_cleanup)
         for i, n in enumerate(lengths):
@@ -251,7 +251,8 @@ class IKMoPipeline:
                 opts.callback(i + 1, len(schedule))
         x = x * frame_mask[..., None]
         if opts.foot_plant is not None:
-            planted = plant_feet(x * self.std + self.mean, self.skeleton, opts.foot_plant, frame_mask, fixed=controls.pose_mask)
+            fixed = controls.pose_mask | controls.leg_path_frames(LEG_JOINTS)
+            planted = plant_feet(x * self.std + self.mean, self.skeleton, opts.foot_plant, frame_mask, fixed=fixed)
             x = (planted - self.mean) / self.std * frame_mask[..., None]
         return x
 

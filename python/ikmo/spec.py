@@ -62,6 +62,8 @@ MIN_PELVIS_HEIGHT, MAX_PELVIS_HEIGHT = 0.0, 2.5  # metres above the floor
 MAX_HEIGHT_MISMATCH = 0.15  # metres between a keyframe's pelvis and the trajectory at its frame
 START_TOLERANCE = 0.05  # metres: a frame-0 trajectory point further from the origin cannot be met
 BONE_TOLERANCE = 0.25  # relative deviation from the HumanML3D bone lengths still accepted
+MAX_BODY_REACH = 1.3  # metres from the pelvis: a raised hand is ~1.0 m above it
+MAX_JOINT_SPEED = 14.0  # m/s of a joint in either frame (a thrown hand peaks near 12 m/s)
 
 
 Vec3 = tuple[float, float, float]
@@ -113,6 +115,51 @@ class Keyframe(BaseModel):
         mask[guessed] = False
         mask[0] = True
         return mask
+
+
+class JointPath(BaseModel):
+    """Targets of one joint at some frames: in the world frame (``joint_paths``: metres, Y up,
+    the motion starting at the origin facing +Z) or in the body frame (``body_paths``: relative to
+    the pelvis and its heading, x to the body's left, y up from the pelvis, z forward)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    joint: str = Field(..., description="HumanML3D joint name, e.g. 'right_wrist' or 'left_foot'")
+    frames: list[int] = Field(..., min_length=1, description=f"frame indices (0-based, {FPS:g} fps), one per point")
+    points: list[Vec3] = Field(..., min_length=1, description="one [x, y, z] target in metres per frame")
+    source: str | None = Field(None, description="the file the path came from")
+
+    @field_validator("joint")
+    @classmethod
+    def _known_joint(cls, v: str) -> str:
+        if v not in HUMANML3D.joint_names:
+            raise ValueError(f"unknown joint {v!r}; the joints are: {', '.join(HUMANML3D.joint_names)}")
+        return v
+
+    @field_validator("points")
+    @classmethod
+    def _finite_points(cls, v: list[Vec3]) -> list[Vec3]:
+        for i, p in enumerate(v):
+            if not np.isfinite(np.asarray(p, dtype=np.float64)).all():
+                raise ValueError(f"point {i} holds NaN or infinity")
+        return v
+
+    @model_validator(mode="after")
+    def _paired(self) -> JointPath:
+        if len(self.frames) != len(self.points):
+            raise ValueError(f"{len(self.frames)} frames but {len(self.points)} points; give one point per frame")
+        if len(set(self.frames)) != len(self.frames):
+            raise ValueError("a frame is listed twice; give each frame one point")
+        if min(self.frames) < 0:
+            raise ValueError(f"frame {min(self.frames)} is negative; frames count from 0")
+        return self
+
+    @property
+    def index(self) -> int:
+        return HUMANML3D.joint_names.index(self.joint)
+
+    def array(self) -> np.ndarray:
+        return np.asarray(self.points, dtype=np.float32)
 
 
 class DenseTrajectory(BaseModel):
@@ -194,6 +241,13 @@ class MotionSpec(BaseModel):
     length: int = Field(..., ge=2, le=MAX_FRAMES, description=f"motion length in frames at {FPS:g} fps (at most {MAX_FRAMES})")
     keyframes: list[Keyframe] = Field(default_factory=list)
     trajectory: Trajectory | None = None
+    joint_paths: list[JointPath] = Field(
+        default_factory=list, description="world-frame targets of any joints (a foot on a stepping stone)"
+    )
+    body_paths: list[JointPath] = Field(
+        default_factory=list,
+        description="targets relative to the pelvis and its heading (x left, y up, z forward; a wrist circling in front of the chest)",
+    )
     provenance: Provenance = Field(default_factory=Provenance)
 
     @field_validator("prompt")
@@ -284,7 +338,25 @@ class MotionSpec(BaseModel):
             pose_mask[kf.frame] = True
             joint_mask[kf.frame] = kf.target_joints()
         traj = np.where(traj_mask[:, None], traj, 0.0).astype(np.float32)
-        return Controls.from_numpy(traj, traj_mask, poses, pose_mask, joint_mask)
+        controls = Controls.from_numpy(traj, traj_mask, poses, pose_mask, joint_mask)
+        for kind, paths in (("world_path", self.joint_paths), ("body_path", self.body_paths)):
+            if not paths:
+                continue
+            target = np.zeros((T, N_JOINTS, 3), np.float32)
+            mask = np.zeros((T, N_JOINTS), bool)
+            for path in paths:
+                target[path.frames, path.index] = path.array()
+                mask[path.frames, path.index] = True
+            setattr(controls, kind, _as_tensor(target)[None])
+            setattr(controls, f"{kind}_mask", _as_tensor(mask)[None])
+        controls.__post_init__()  # checks the paths' shapes and values
+        return controls
+
+
+def _as_tensor(a: np.ndarray):  # torch is imported lazily
+    import torch
+
+    return torch.from_numpy(np.ascontiguousarray(a))
 
 
 def _trajectory_arrays(spec: MotionSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -391,6 +463,8 @@ def _check(spec: MotionSpec) -> tuple[list[str], list[str]]:
                 f"put them at least {gap} frames apart"
             )
 
+    _check_paths(spec, errors, warnings)
+
     tr = spec.trajectory
     if isinstance(tr, (DenseTrajectory, GroundTrajectory)) and len(tr.points) != T:
         errors.append(f"trajectory.points has {len(tr.points)} entries but the motion has {T} frames; give one point (or null) per frame")
@@ -449,6 +523,47 @@ def _check(spec: MotionSpec) -> tuple[list[str], list[str]]:
                     if abs(diff) > 100:
                         warnings.append(f"{_label(i, kf)}: faces {abs(diff):.0f}° away from the direction of travel (walking backwards?)")
     return errors, warnings
+
+
+def _check_paths(spec: MotionSpec, errors: list[str], warnings: list[str]) -> None:
+    """Joint paths: frames inside the motion, one target per joint and frame, heights above the
+    floor (world) and reach from the pelvis (body), speeds a person manages."""
+    T = spec.length
+    for field, paths in (("joint_paths", spec.joint_paths), ("body_paths", spec.body_paths)):
+        owner: dict[tuple[str, int], int] = {}
+        for i, path in enumerate(paths):
+            where = f"{field}[{i}] ({path.joint}{', ' + path.source if path.source else ''})"
+            outside = [f for f in path.frames if f >= T]
+            if outside:
+                errors.append(f"{where}: frame {outside[0]} is outside the motion, which has {T} frames (0–{T - 1})")
+                continue
+            if field == "body_paths" and path.joint == "pelvis":
+                errors.append(f"{where}: the pelvis cannot have a body-relative path (the body frame is the pelvis's); "
+                              "give its path as the trajectory")  # fmt: skip
+            for f in path.frames:
+                if (path.joint, f) in owner:
+                    errors.append(f"{where}: {field}[{owner[path.joint, f]}] already sets {path.joint} at frame {f}")
+                    break
+                owner[path.joint, f] = i
+            pts = path.array().astype(np.float64)
+            if field == "joint_paths":
+                low = int(np.argmin(pts[:, 1]))
+                if pts[low, 1] < -0.05:
+                    errors.append(f"{where}: the target at frame {path.frames[low]} is {-pts[low, 1]:.2f} m below the floor; "
+                                  "y is the height above the floor in metres")  # fmt: skip
+            else:
+                far = int(np.argmax(np.linalg.norm(pts, axis=-1)))
+                if np.linalg.norm(pts[far]) > MAX_BODY_REACH:
+                    errors.append(f"{where}: the target at frame {path.frames[far]} is {np.linalg.norm(pts[far]):.2f} m from "
+                                  f"the pelvis; no joint reaches further than about {MAX_BODY_REACH:g} m (metres, not cm?)")  # fmt: skip
+            order = np.argsort(path.frames)
+            frames, pts = np.asarray(path.frames)[order], pts[order]
+            if len(frames) > 1:
+                speed = np.linalg.norm(np.diff(pts, axis=0), axis=-1) / (np.diff(frames) / FPS)
+                k = int(np.argmax(speed))
+                if speed[k] > MAX_JOINT_SPEED:
+                    errors.append(f"{where}: the joint moves {speed[k]:.1f} m/s between frames {frames[k]} and {frames[k + 1]}; "
+                                  f"a person manages about {MAX_JOINT_SPEED:g} m/s")  # fmt: skip
 
 
 def _unturn(local: np.ndarray, pose: np.ndarray) -> np.ndarray:

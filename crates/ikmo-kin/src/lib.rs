@@ -38,7 +38,7 @@ pub use align::{align_offset, align_pose};
 pub use error::{KinError, Result};
 pub use guidance::{
     adaptive_alpha, descend, guidance_loss_grad, joint_loss_grad, Controls, Descent,
-    GuidanceOutput, Objective,
+    GuidanceOutput, JointTargets, Objective,
 };
 pub use metrics::{control_errors, pose_dist, skating_ratio};
 pub use process::{features_from_joints, process_sequence, ProcessOptions};

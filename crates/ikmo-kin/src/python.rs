@@ -11,7 +11,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::error::KinError;
-use crate::guidance::{Controls, Descent, Objective};
+use crate::guidance::{Controls, Descent, JointTargets, Objective};
 use crate::process::ProcessOptions;
 use crate::skeleton::Skeleton;
 
@@ -90,6 +90,31 @@ fn released<T: Send>(
     py.detach(kernel).map_err(to_py)
 }
 
+/// Optional joint targets of the bindings: `(target [B, T, J, 3], mask [B, T, J])`.
+type PathArrays<'py> = Option<(PyReadonlyArray4<'py, f32>, PyReadonlyArray3<'py, bool>)>;
+
+fn joint_targets<'a>(paths: &'a PathArrays<'_>) -> Option<JointTargets<'a>> {
+    paths.as_ref().map(|(target, mask)| JointTargets {
+        target: target.as_array(),
+        mask: mask.as_array(),
+    })
+}
+
+/// A target array and its mask, both given or both left out.
+fn paired<'py>(
+    name: &str,
+    target: Option<PyReadonlyArray4<'py, f32>>,
+    mask: Option<PyReadonlyArray3<'py, bool>>,
+) -> PyResult<PathArrays<'py>> {
+    match (target, mask) {
+        (Some(t), Some(m)) => Ok(Some((t, m))),
+        (None, None) => Ok(None),
+        _ => Err(pyo3::exceptions::PyValueError::new_err(format!(
+            "{name} and {name}_mask: give both or neither"
+        ))),
+    }
+}
+
 /// The [`Controls`] of IKMo's objective over the bindings' numpy arguments.
 fn controls<'a>(
     traj: &'a PyReadonlyArray3<'_, f32>,
@@ -97,9 +122,13 @@ fn controls<'a>(
     pose: &'a PyReadonlyArray4<'_, f32>,
     pose_mask: &'a PyReadonlyArray2<'_, bool>,
     pose_joint_mask: &'a Option<PyReadonlyArray3<'_, bool>>,
+    world: &'a PathArrays<'_>,
+    body: &'a PathArrays<'_>,
 ) -> Controls<'a> {
     Controls {
         pose_joint_mask: pose_joint_mask.as_ref().map(|m| m.as_array()),
+        world_paths: joint_targets(world),
+        body_paths: joint_targets(body),
         ..Controls::new(
             traj.as_array(),
             traj_mask.as_array(),
@@ -290,9 +319,10 @@ type GuidanceArrays<'py> = (
 
 /// `(l_traj [B], l_pose [B], alpha [B], grad [B, T, D])` of the Motion Optimization loss.
 /// `pose_joint_mask` (`[B, T, J]` bool, default all joints) picks the joints of each keyframe
-/// that count.
+/// that count; `world_path`/`body_path` (`[B, T, J, 3]`) with their masks (`[B, T, J]`) are
+/// joint targets in the world and the body frame (see `guidance::Controls`).
 #[pyfunction]
-#[pyo3(signature = (z, mean, std, traj, traj_mask, pose, pose_mask, skeleton_name, pose_joint_mask=None))]
+#[pyo3(signature = (z, mean, std, traj, traj_mask, pose, pose_mask, skeleton_name, pose_joint_mask=None, world_path=None, world_path_mask=None, body_path=None, body_path_mask=None))]
 #[allow(clippy::too_many_arguments)]
 #[rustfmt::skip] // the parameter list packed: each binding must spell out its Python signature
 fn guidance_loss_grad<'py>(
@@ -301,9 +331,13 @@ fn guidance_loss_grad<'py>(
     traj_mask: PyReadonlyArray2<'py, bool>, pose: PyReadonlyArray4<'py, f32>,
     pose_mask: PyReadonlyArray2<'py, bool>, skeleton_name: &str,
     pose_joint_mask: Option<PyReadonlyArray3<'py, bool>>,
+    world_path: Option<PyReadonlyArray4<'py, f32>>, world_path_mask: Option<PyReadonlyArray3<'py, bool>>,
+    body_path: Option<PyReadonlyArray4<'py, f32>>, body_path_mask: Option<PyReadonlyArray3<'py, bool>>,
 ) -> PyResult<GuidanceArrays<'py>> {
     let skel = skeleton(skeleton_name)?;
-    let controls = controls(&traj, &traj_mask, &pose, &pose_mask, &pose_joint_mask);
+    let world = paired("world_path", world_path, world_path_mask)?;
+    let body = paired("body_path", body_path, body_path_mask)?;
+    let controls = controls(&traj, &traj_mask, &pose, &pose_mask, &pose_joint_mask, &world, &body);
     let (zv, mv, sv) = (z.as_array(), mean.as_array(), std.as_array());
     let out = released(py, || {
         crate::guidance::guidance_loss_grad(zv, mv, sv, &controls, skel)
@@ -340,9 +374,9 @@ fn joint_loss_grad<'py>(
 
 /// `iters` steps of gradient descent on `z` in place (see `guidance::descend`) toward IKMo's
 /// objective; returns `(l_traj [B], l_pose [B])` at the last iterate evaluated.
-/// `pose_joint_mask` as in `guidance_loss_grad`.
+/// `pose_joint_mask` and the joint paths as in `guidance_loss_grad`.
 #[pyfunction]
-#[pyo3(signature = (z, mean, std, traj, traj_mask, pose, pose_mask, skeleton_name, step, precondition, iters, anneal, smooth_frames=0.0, pose_joint_mask=None))]
+#[pyo3(signature = (z, mean, std, traj, traj_mask, pose, pose_mask, skeleton_name, step, precondition, iters, anneal, smooth_frames=0.0, pose_joint_mask=None, world_path=None, world_path_mask=None, body_path=None, body_path_mask=None))]
 #[allow(clippy::too_many_arguments)]
 #[rustfmt::skip] // the parameter list packed: each binding must spell out its Python signature
 fn guidance_descend<'py>(
@@ -352,9 +386,13 @@ fn guidance_descend<'py>(
     pose_mask: PyReadonlyArray2<'py, bool>, skeleton_name: &str, step: PyReadonlyArray1<'py, f32>,
     precondition: Option<PyReadonlyArray3<'py, f32>>, iters: usize, anneal: bool,
     smooth_frames: f32, pose_joint_mask: Option<PyReadonlyArray3<'py, bool>>,
+    world_path: Option<PyReadonlyArray4<'py, f32>>, world_path_mask: Option<PyReadonlyArray3<'py, bool>>,
+    body_path: Option<PyReadonlyArray4<'py, f32>>, body_path_mask: Option<PyReadonlyArray3<'py, bool>>,
 ) -> PyResult<LossPair<'py>> {
     let skel = skeleton(skeleton_name)?;
-    let controls = controls(&traj, &traj_mask, &pose, &pose_mask, &pose_joint_mask);
+    let world = paired("world_path", world_path, world_path_mask)?;
+    let body = paired("body_path", body_path, body_path_mask)?;
+    let controls = controls(&traj, &traj_mask, &pose, &pose_mask, &pose_joint_mask, &world, &body);
     let objective = Objective::Ikmo(controls);
     let descent = descent(&step, precondition.as_ref(), iters, anneal, smooth_frames);
     let (first, second) = run_descent(py, &mut z, &mean, &std, &objective, skel, &descent)?;

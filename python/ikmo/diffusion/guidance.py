@@ -120,6 +120,7 @@ class MotionOptimization:
         # Per-joint keyframes: None when every joint of every keyframe counts, so both backends
         # keep their plain (faster, bit-identical) all-joints path.
         self.joint_mask = None if bool(controls.joint_mask.all()) else controls.joint_mask
+        self.paths = controls.path_arrays() if controls.has_paths else None
         if cfg.objective == "joints":
             hint, mask = joint_targets(controls)
             self._hint, self._mask = hint, mask
@@ -137,13 +138,23 @@ class MotionOptimization:
         if not hasattr(self, "_density"):
             c = self.controls
             tm = c.traj_mask.float()
-            n_traj = tm.sum(dim=1, keepdim=True).clamp(min=1)  # [B, 1]
-            after = tm.flip(1).cumsum(1).flip(1) - tm  # controlled frames strictly after each frame
-            root = n_traj / after.clamp(min=1)  # [B, T]
+            # Joint paths share L_traj's mean with the pelvis points: count them all, and the
+            # world-frame ones (which the root's velocities move) for the frames after.
+            world = tm.clone()
+            if c.world_path_mask is not None:
+                world = world + c.world_path_mask.float().sum(-1)
+            n_all = world.sum(dim=1, keepdim=True)
+            if c.body_path_mask is not None:
+                n_all = n_all + c.body_path_mask.float().sum(dim=(1, 2))[:, None]
+            n_all = n_all.clamp(min=1)  # [B, 1]
+            after = world.flip(1).cumsum(1).flip(1) - world  # path targets strictly after each frame
+            root = n_all / after.clamp(min=1)  # [B, T]
             n_pose = c.pose_mask.float().sum(dim=1, keepdim=True).clamp(min=1)  # [B, 1]
             scale = n_pose[..., None].expand(-1, tm.shape[1], feature_dim).clone()
+            on_path = c.path_frames & ~c.pose_mask  # joints moved by path targets, not by a keyframe
+            scale = torch.where(on_path[..., None], n_all[..., None].expand_as(scale), scale)
             scale[..., :ROOT_VELOCITY_DIMS] = root[..., None]  # rotation and linear velocities accumulate
-            scale[..., ROOT_HEIGHT_DIM] = n_traj  # the root height acts on its own frame only
+            scale[..., ROOT_HEIGHT_DIM] = n_all  # the root height acts on its own frame only
             self._density = scale
         return self._density
 
@@ -185,7 +196,7 @@ class MotionOptimization:
         if self.cfg.objective == "ikmo":
             res = kinematics.guidance_grad(
                 x, self.mean, self.std, c.traj, c.traj_mask, c.poses, c.pose_mask, self.skeleton, backend=self.cfg.backend,
-                joint_mask=self.joint_mask,
+                joint_mask=self.joint_mask, paths=self.paths,
             )  # fmt: skip
             self.last_losses = (res.l_traj, res.l_pose)
             p = self.preconditioner(x.shape[-1])
@@ -213,6 +224,7 @@ class MotionOptimization:
                 "poses": np.ascontiguousarray(c.poses.cpu().numpy(), dtype=np.float32),
                 "pose_mask": c.pose_mask.cpu().numpy().astype(bool),
                 "joint_mask": None if self.joint_mask is None else self.joint_mask.cpu().numpy().astype(bool),
+                "paths": None if self.paths is None else {k: v.cpu().numpy() for k, v in self.paths.items()},
                 "precondition": None,
             }
             if self.cfg.objective == "joints":
@@ -229,7 +241,7 @@ class MotionOptimization:
         if self.cfg.objective == "ikmo":
             l_traj, l_pose = kinematics.guidance_descend(
                 x, a["mean"], a["std"], a["traj"], a["traj_mask"], a["poses"], a["pose_mask"], name, k, a["precondition"], iters, anneal,
-                self.cfg.smooth_frames, joint_mask=a["joint_mask"],
+                self.cfg.smooth_frames, joint_mask=a["joint_mask"], paths=a["paths"],
             )  # fmt: skip
         else:
             # OmniControl's per-sequence scale multiplies the gradient, so it folds into the step.
@@ -277,7 +289,11 @@ class MotionOptimization:
         traj_err, pose_err = kinematics.control_distances(
             joints, c.traj, c.traj_mask, c.poses, c.pose_mask, self.skeleton, self.joint_mask
         )
-        return torch.maximum((traj_err * c.traj_mask).amax(dim=-1), (pose_err * c.pose_mask).amax(dim=-1))
+        worst = torch.maximum((traj_err * c.traj_mask).amax(dim=-1), (pose_err * c.pose_mask).amax(dim=-1))
+        if self.paths is not None:
+            worst = torch.maximum(worst, path_errors(x.float() * self.std.to(x.device) + self.mean.to(x.device), joints,
+                                                     c, self.skeleton).amax(dim=(-1, -2)))  # fmt: skip
+        return worst
 
     def _retry_misses(self, x: torch.Tensor, step: torch.Tensor, iters: int, anneal: bool) -> torch.Tensor:
         """Re-runs the refinement on the sequences whose :meth:`worst_miss` is still above
@@ -288,9 +304,7 @@ class MotionOptimization:
             if missing.numel() == 0:
                 break
             rows = missing.tolist()
-            c = self.controls
-            sub_controls = Controls(c.traj[rows], c.traj_mask[rows], c.poses[rows], c.pose_mask[rows], c.joint_mask[rows])
-            sub = MotionOptimization(self.cfg, sub_controls, self.mean, self.std, self.skeleton)
+            sub = MotionOptimization(self.cfg, self.controls.select(rows), self.mean, self.std, self.skeleton)
             x = x.clone()
             x[missing] = sub._descend(x[missing], step[missing], iters, anneal)
         return x
@@ -315,7 +329,9 @@ class MotionOptimization:
             if self.cfg.objective == "joints":
                 controlled, keyframes = self._mask.any(dim=-1), self._mask[..., 1:].any(dim=-1)
             else:
-                controlled, keyframes = self.controls.traj_mask | self.controls.pose_mask, self.controls.pose_mask
+                c = self.controls
+                # Frames with a joint-path target move their joints as keyframes do.
+                controlled, keyframes = c.traj_mask | c.pose_mask | c.path_frames, c.pose_mask | c.path_frames
             radius = math.ceil(3 * sigma)
             self._smooth = tuple(nearest_sources(m.to(update.device), radius, sigma) for m in (controlled, keyframes))
         vel, height = update[..., :ROOT_VELOCITY_DIMS], update[..., ROOT_HEIGHT_DIM : ROOT_HEIGHT_DIM + 1]
@@ -366,3 +382,20 @@ def joint_targets(controls: Controls) -> tuple[torch.Tensor, torch.Tensor]:
     hint[:, :, 0] = torch.where(controls.traj_mask[..., None], controls.traj, hint[:, :, 0])
     mask[:, :, 0] |= controls.traj_mask
     return hint, mask
+
+
+def path_errors(features: torch.Tensor, joints: torch.Tensor, controls: Controls, skeleton: Skeleton) -> torch.Tensor:
+    """``[B, T, J]`` metres of each joint from its joint-path targets (world or body frame;
+    the larger where both are set), 0 where there is none."""
+    out = torch.zeros(joints.shape[:-1], dtype=joints.dtype, device=joints.device)
+    unit = skeleton.units_per_metre
+    for target, mask, positions in (
+        (controls.world_path, controls.world_path_mask, lambda: joints),
+        (controls.body_path, controls.body_path_mask, lambda: kinematics.body_positions(features, skeleton)),
+    ):
+        if target is None:
+            continue
+        m = mask.to(joints.device)
+        dist = ((positions() - target.to(joints.device, joints.dtype)).norm(dim=-1) / unit) * m
+        out = torch.maximum(out, torch.where(m, dist, torch.zeros_like(dist)))
+    return out

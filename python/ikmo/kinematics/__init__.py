@@ -47,11 +47,13 @@ if TYPE_CHECKING:
     from ikmo.kinematics.torch_twin import (
         GuidanceLosses,
         align,
+        body_positions,
         control_distances,
         guidance_grad_torch,
         guidance_loss,
         joint_loss,
         joint_loss_grad_torch,
+        path_distances,
         qinv,
         qrot,
         recover_from_ric,
@@ -61,8 +63,8 @@ if TYPE_CHECKING:
 _BACKEND = "rust" if _rust.available() else "torch"
 
 _TWIN = frozenset({
-    "GuidanceLosses", "align", "control_distances", "guidance_grad_torch", "guidance_loss", "joint_loss",
-    "joint_loss_grad_torch", "qinv", "qrot", "recover_from_ric", "root_rotation_and_position", "torch_twin",
+    "GuidanceLosses", "align", "body_positions", "control_distances", "guidance_grad_torch", "guidance_loss", "joint_loss",
+    "joint_loss_grad_torch", "path_distances", "qinv", "qrot", "recover_from_ric", "root_rotation_and_position", "torch_twin",
 })  # fmt: skip
 
 
@@ -106,16 +108,19 @@ def _pick(z: Any, backend: str) -> str:
 
 def guidance_grad(
     z, mean, std, traj, traj_mask, pose, pose_mask, skeleton: str | Skeleton = "humanml3d", backend: str = "auto",
-    joint_mask=None,
+    joint_mask=None, paths=None,
 ) -> GuidanceResult:  # fmt: skip
     """Motion Optimization losses ``[B]`` and gradient of torch tensors, in ``z``'s dtype: the
     fused Rust kernel (:func:`guidance_loss_grad`) on CPU when it is built, the torch twin's
     autograd (:func:`guidance_grad_torch`) elsewhere; ``backend`` ``"rust"`` or ``"torch"``
-    forces one. ``joint_mask [B, T, J]`` keeps only some joints of each keyframe (default all)."""
+    forces one. ``joint_mask [B, T, J]`` keeps only some joints of each keyframe (default all);
+    ``paths``: joint-path targets (:meth:`ikmo.control.Controls.path_arrays`)."""
     if _pick(z, backend) == "rust":
-        res = guidance_loss_grad(z, mean, std, traj, traj_mask, pose, pose_mask, skeleton=skeleton, joint_mask=joint_mask)
+        res = guidance_loss_grad(
+            z, mean, std, traj, traj_mask, pose, pose_mask, skeleton=skeleton, joint_mask=joint_mask, paths=paths
+        )
         return GuidanceResult(*(v.to(z.dtype) for v in res))
-    return _twin().guidance_grad_torch(z, mean, std, traj, traj_mask, pose, pose_mask, skeleton, joint_mask)
+    return _twin().guidance_grad_torch(z, mean, std, traj, traj_mask, pose, pose_mask, skeleton, joint_mask, paths)
 
 
 def joint_loss_grad(
@@ -140,6 +145,7 @@ __all__ = [
     "align",
     "align_pose",
     "backend",
+    "body_positions",
     "control_distances",
     "control_errors",
     "features_from_joints",
@@ -153,6 +159,7 @@ __all__ = [
     "joint_loss_grad",
     "joint_loss_grad_torch",
     "num_threads",
+    "path_distances",
     "pose_dist",
     "qinv",
     "qrot",

@@ -272,6 +272,27 @@ def _joint_mask_kwargs(joint_mask: np.ndarray | None) -> dict[str, np.ndarray]:
     return {"pose_joint_mask": np.ascontiguousarray(joint_mask)}
 
 
+def _path_kwargs(paths: dict[str, Any] | None, take: Any, n_joints: int) -> dict[str, np.ndarray]:
+    """The kernels' joint-path arguments: the kinds with a target set, converted by ``take``."""
+    out: dict[str, np.ndarray] = {}
+    for kind in ("world_path", "body_path"):
+        if not paths or paths.get(kind) is None:
+            continue
+        mask = paths[f"{kind}_mask"]
+        if not bool(np.asarray(mask.cpu() if _is_torch(mask) else mask).any()):
+            continue
+        out[kind] = take(paths[kind], kind, (n_joints, 3), np.float32)
+        out[f"{kind}_mask"] = take(mask, f"{kind}_mask", (n_joints,), bool)
+    if out and not has_joint_paths():
+        raise RuntimeError("joint paths: this build of ikmo._kin has no joint-path targets; rebuild it with `pip install -e .`")
+    return out
+
+
+def has_joint_paths() -> bool:
+    """Whether this build's guidance kernels take joint-path targets (``world_path``/``body_path``)."""
+    return _kin is not None and "world_path" in (_kin.guidance_descend.__text_signature__ or "")
+
+
 def guidance_loss_grad(
     z: Any,
     mean: Any,
@@ -283,10 +304,13 @@ def guidance_loss_grad(
     *,
     skeleton: str | Skeleton = "humanml3d",
     joint_mask: Any = None,
+    paths: dict[str, Any] | None = None,
 ) -> GuidanceResult:
     """Rust: ``L_traj``, ``L_pose`` (with Align) and the gradient with respect to the normalised
     features ``z`` ``[B, T, D]`` of ``α L_traj + (1-α) L_pose``, α held constant. With
-    ``joint_mask [B, T, J]`` only the joints it keeps count on a keyframe (their mean)."""
+    ``joint_mask [B, T, J]`` only the joints it keeps count on a keyframe (their mean);
+    ``paths``: joint-path targets (``world_path``/``body_path`` ``[B, T, J, 3]`` with their
+    ``_mask`` ``[B, T, J]``), counted with the trajectory in ``L_traj``."""
     skel = resolve(skeleton)
     b = _Batch(z, "z", (skel.feature_dim,))
     mean_a, std_a = _stats(mean, std, skel)
@@ -295,8 +319,9 @@ def guidance_loss_grad(
     p = b.take(pose, "pose", (skel.n_joints, 3))
     pm = b.take(pose_mask, "pose_mask", (), bool)
     jm = None if joint_mask is None else b.take(joint_mask, "joint_mask", (skel.n_joints,), bool)
+    extra = _path_kwargs(paths, lambda a, name, shape, dtype: b.take(a, name, shape, dtype), skel.n_joints)
     l_traj, l_pose, _alpha, grad = _call(
-        "guidance_loss_grad", b.primary, mean_a, std_a, t, tm, p, pm, skel.name, **_joint_mask_kwargs(jm)
+        "guidance_loss_grad", b.primary, mean_a, std_a, t, tm, p, pm, skel.name, **_joint_mask_kwargs(jm), **extra
     )
     return GuidanceResult(b.per_sequence(l_traj), b.per_sequence(l_pose), b.give(grad))
 
@@ -330,13 +355,15 @@ def guidance_descend(
     smooth_frames: float = 0.0,
     *,
     joint_mask: np.ndarray | None = None,
+    paths: dict[str, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rust: the fused Motion Optimization loop (``ikmo_kin::descend``) on ``z`` (float32 ``[B, T, D]``, changed in place):
-    ``(l_traj [B], l_pose [B])`` at the last iterate's gradient."""
-    name = resolve(skeleton).name
+    ``(l_traj [B], l_pose [B])`` at the last iterate's gradient; ``paths`` as in :func:`guidance_loss_grad`."""
+    skel = resolve(skeleton)
+    extra = _path_kwargs(paths, lambda a, _name, _shape, dtype: np.ascontiguousarray(a, dtype=dtype), skel.n_joints)
     return _call(
-        "guidance_descend", z, mean, std, traj, traj_mask, pose, pose_mask, name, step, precondition, iters, anneal,
-        smooth_frames, **_joint_mask_kwargs(joint_mask),
+        "guidance_descend", z, mean, std, traj, traj_mask, pose, pose_mask, skel.name, step, precondition, iters, anneal,
+        smooth_frames, **_joint_mask_kwargs(joint_mask), **extra,
     )  # fmt: skip
 
 

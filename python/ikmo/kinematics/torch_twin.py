@@ -139,31 +139,70 @@ def control_distances(
     return traj_dist, (joint_dist * m).sum(-1) / m.sum(-1).clamp(min=1)
 
 
+def body_positions(features: torch.Tensor, skeleton: str | Skeleton = "humanml3d") -> torch.Tensor:
+    """``[..., T, J, 3]`` each joint in the body frame: relative to the pelvis, turned by the
+    root's heading (the features' root-relative positions less the pelvis height). The frame
+    (the pelvis height) is detached: a body-relative target moves its joint, not the body."""
+    skel = resolve(skeleton)
+    j = skel.n_joints
+    local = features[..., 4 : 4 + 3 * (j - 1)].reshape(*features.shape[:-1], j - 1, 3)
+    height = features[..., 3].detach()
+    shift = torch.stack([torch.zeros_like(height), height, torch.zeros_like(height)], dim=-1)[..., None, :]
+    return torch.cat([torch.zeros_like(local[..., :1, :]), local - shift], dim=-2)
+
+
+def path_distances(
+    features: torch.Tensor, joints: torch.Tensor, paths: dict[str, torch.Tensor], skeleton: str | Skeleton = "humanml3d"
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(summed distance [B], count [B])`` in metres of the joint-path targets in ``paths``
+    (``world_path``/``body_path`` with their ``_mask``; see :class:`ikmo.control.Controls`)."""
+    skel = resolve(skeleton)
+    total = joints.new_zeros(joints.shape[0])
+    count = joints.new_zeros(joints.shape[0])
+    for kind, positions in (("world_path", lambda: joints), ("body_path", lambda: body_positions(features, skel))):
+        if kind not in paths:
+            continue
+        mask = paths[f"{kind}_mask"].bool()
+        target = torch.where(mask[..., None], paths[kind].to(joints.dtype), torch.zeros_like(joints))
+        dist = _safe_norm((positions() - target) / skel.units_per_metre)
+        m = mask.to(joints.dtype)
+        total = total + (dist * m).sum(dim=(-1, -2))
+        count = count + m.sum(dim=(-1, -2))
+    return total, count
+
+
 def guidance_loss(
     z: torch.Tensor, mean: torch.Tensor, std: torch.Tensor,
     traj: torch.Tensor, traj_mask: torch.Tensor, pose: torch.Tensor, pose_mask: torch.Tensor,
     skeleton: str | Skeleton = "humanml3d", joint_mask: torch.Tensor | None = None,
+    paths: dict[str, torch.Tensor] | None = None,
 ) -> GuidanceLosses:  # fmt: skip
     """The Motion Optimization loss of normalised features ``z [B, T, D]`` (torch twin; see
-    ikmo-kin's ``guidance`` module for the formulas); ``alpha`` is detached, as the paper treats it."""
+    ikmo-kin's ``guidance`` module for the formulas); ``alpha`` is detached, as the paper treats
+    it. ``paths``: joint-path targets, counted with the trajectory in ``l_traj``."""
     skel = resolve(skeleton)
-    joints = recover_from_ric(z * std + mean, skel)
+    features = z * std + mean
+    joints = recover_from_ric(features, skel)
     traj_dist, pose_dist = control_distances(joints, traj, traj_mask, pose, pose_mask, skel, joint_mask)
     tm = traj_mask.to(joints.dtype)
     pm = pose_mask.to(joints.dtype)
-    l_traj = (traj_dist * tm).sum(-1) / tm.sum(-1).clamp(min=1)
+    traj_sum, traj_n = (traj_dist * tm).sum(-1), tm.sum(-1)
+    if paths:
+        path_sum, path_n = path_distances(features, joints, paths, skel)
+        traj_sum, traj_n = traj_sum + path_sum, traj_n + path_n
+    l_traj = traj_sum / traj_n.clamp(min=1)
     l_pose = (pose_dist * pm).sum(-1) / pm.sum(-1).clamp(min=1)
     alpha = adaptive_alpha(l_traj, l_pose).detach()
     return GuidanceLosses(l_traj, l_pose, alpha, alpha * l_traj + (1 - alpha) * l_pose)
 
 
 def guidance_grad_torch(
-    z, mean, std, traj, traj_mask, pose, pose_mask, skeleton="humanml3d", joint_mask=None
+    z, mean, std, traj, traj_mask, pose, pose_mask, skeleton="humanml3d", joint_mask=None, paths=None
 ) -> GuidanceResult:
     """Gradient of :func:`guidance_loss` by autograd of the torch twin (any device)."""
     with torch.enable_grad():
         zz = z.detach().requires_grad_(True)
-        losses = guidance_loss(zz, mean, std, traj, traj_mask, pose, pose_mask, skeleton, joint_mask)
+        losses = guidance_loss(zz, mean, std, traj, traj_mask, pose, pose_mask, skeleton, joint_mask, paths)
         (grad,) = torch.autograd.grad(losses.total.sum(), zz)
     return GuidanceResult(losses.l_traj.detach(), losses.l_pose.detach(), grad)
 

@@ -78,6 +78,11 @@ class ControlConfig:
     # was frozen by mistake (it was copied from the frozen base, requires_grad and all): the
     # shipped model's ControlNet trained only its control encoders and zero_out layers.
     train_copy: bool = True
+    # The Trajectory Encoder also reads, per frame, the velocity of the path through the given
+    # points (linear between them, still outside them) and how far the nearest given point is:
+    # what the root-velocity features need, as a local signal, instead of differences of
+    # absolute positions the network would have to learn to take across frames.
+    traj_velocity: bool = False
     extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:

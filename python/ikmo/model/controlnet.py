@@ -59,7 +59,8 @@ class MotionControlNet(nn.Module):
         h = control_cfg.encoder_hidden
         zero = control_cfg.encoder_init == "zero"
         if control_cfg.mode == "dual":
-            self.traj_encoder = FrameEncoder(4, h, d, zero)  # xyz + valid
+            # xyz + valid (+ the path's velocity and the distance to the nearest point)
+            self.traj_encoder = FrameEncoder(8 if control_cfg.traj_velocity else 4, h, d, zero)
             self.pose_encoder = FrameEncoder(3 * n_joints + 1, h, d, zero)  # root-relative joints + valid
             self.fuse = nn.Linear(2 * d, d) if control_cfg.fusion == "concat" else None
         else:

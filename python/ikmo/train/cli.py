@@ -68,6 +68,8 @@ def control(
     budget: str = _BUDGET,
     diagnostics: bool = typer.Option(None, "--diagnostics/--no-diagnostics", help="Log gradient norms per part and the probe's pelvis ratios."),
     log_every: int = typer.Option(None, "--log-every"),
+    traj_loss: float = typer.Option(None, "--traj-loss", help="Weight of the pelvis position loss at trajectory frames (m²)."),
+    pose_loss: float = typer.Option(None, "--pose-loss", help="Weight of the root-relative joint loss at keyframes (m²)."),
 ) -> None:
     """Train the Motion ControlNet and its encoders on a frozen base model."""
     control_cfg = {}
@@ -77,7 +79,7 @@ def control(
         control_cfg["pose_rotation_deg"] = rotation
     _run("control", config, data=_s(data), base=_s(base), out=_s(out), control=control_cfg or None, steps=steps,
          batch_size=batch_size, lr=lr, seed=seed, num_workers=num_workers, save_every=save_every, bf16=bf16, device=device,
-         budget=budget, diagnostics=diagnostics, log_every=log_every)
+         budget=budget, diagnostics=diagnostics, log_every=log_every, traj_loss=traj_loss, pose_loss=pose_loss)
 
 
 @train_app.command("assemble")

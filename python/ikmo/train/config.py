@@ -49,6 +49,14 @@ class TrainConfig:
     device: str = "auto"
     threads: int = 0  # torch threads; 0 = torch's default
     diagnostics: bool = False  # control task: log gradient norms per part and the pelvis error with/without it
+    # Control task: weights of the position loss on the predicted x0 (m², train/control_loss.py):
+    # the pelvis at trajectory frames and the root-relative joints at keyframe frames. 0 = the
+    # paper's feature MSE alone.
+    traj_loss: float = 0.0
+    pose_loss: float = 0.0
+    # Control task: the feature MSE's weight on the root's velocities and height (dims 0-3, the
+    # pelvis path) relative to the other features, the whole normalised to mean 1.
+    root_loss_weight: float = 1.0
 
     def __post_init__(self) -> None:
         if self.task not in ("base", "control"):
@@ -56,6 +64,9 @@ class TrainConfig:
         for name in ("steps", "batch_size", "save_every", "log_every"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}: must be positive, got {getattr(self, name)}")
+        for name in ("traj_loss", "pose_loss", "root_loss_weight"):
+            if not (getattr(self, name) >= 0 and math.isfinite(getattr(self, name))):
+                raise ConfigError(f"{name}: expected a weight >= 0, got {getattr(self, name)}")
         if self.lr <= 0:
             raise ConfigError(f"lr: must be positive, got {self.lr}")
         if not (self.budget >= 0 and math.isfinite(self.budget)):

@@ -97,5 +97,6 @@ class ControlProbe:
                 pelvis = kinematics.recover_from_ric(pred * self.std + self.mean, self.skeleton)[..., 0, :]
                 errs.append(float((pelvis - truth).norm(dim=-1)[self.traj_mask].mean()))
             out[f"pelvis_ratio_t{step}"] = errs[0] / max(errs[1], 1e-9)
+            out[f"pelvis_err_t{step}"] = errs[0]  # metres, with the ControlNet (errs[1]: the base alone)
         controlnet.train(was)
         return out

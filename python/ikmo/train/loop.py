@@ -30,6 +30,7 @@ from ikmo.model.checkpoint import Checkpoint
 from ikmo.text import load_text_encoder
 from ikmo.train.batches import Sharding, StepBatches
 from ikmo.train.config import ConfigError, TrainConfig
+from ikmo.train.control_loss import control_position_loss
 from ikmo.train.state import has_state, load_optimizer_state, optimizer_to_files
 from ikmo.utils.atomic import atomic_path
 
@@ -65,9 +66,21 @@ def _device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def _masked_mse(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+def _masked_mse(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor, weight: torch.Tensor | None = None) -> torch.Tensor:
+    """Mean squared error over real frames; ``weight [D]`` scales each feature (mean 1 keeps the scale)."""
     m = mask[..., None].to(pred.dtype)
-    return ((pred - target) ** 2 * m).sum() / (m.sum() * pred.shape[-1]).clamp(min=1)
+    sq = (pred - target) ** 2 if weight is None else (pred - target) ** 2 * weight
+    return (sq * m).sum() / (m.sum() * pred.shape[-1]).clamp(min=1)
+
+
+def feature_weights(dim: int, root_weight: float) -> torch.Tensor | None:
+    """``[D]`` the loss weight of each feature: the root's velocities and height (dims 0-3) ×
+    ``root_weight``, normalised to mean 1; None for 1."""
+    if root_weight == 1.0:
+        return None
+    w = torch.ones(dim)
+    w[:4] = root_weight
+    return w * (dim / w.sum())
 
 
 def _lr_at(cfg: TrainConfig, step: int) -> float:
@@ -187,6 +200,10 @@ def train(cfg: TrainConfig, *, progress: bool = True) -> RunResult:
         )
         ckpt.save(folder, extra=optimizer_to_files(optimizer, step, cfg.to_dict()))
 
+    mean_d, std_d = mean.float().to(device), std.float().to(device)
+    weights = feature_weights(model_cfg.feature_dim, cfg.root_loss_weight) if cfg.task == "control" else None
+    weights = None if weights is None else weights.to(device)
+    extra_log: dict[str, float] = {}
     step = start
     probe = None  # the diagnostics' fixed validation batch, made on first use
     for batch in loader:
@@ -216,7 +233,13 @@ def train(cfg: TrainConfig, *, progress: bool = True) -> RunResult:
                 inputs = {k: v.to(device) for k, v in encoder_inputs(controls, skel, control_cfg).items()}
                 residuals = wrapped(x_t, t, text, mask_d, inputs, text_keep=keep)
                 pred = base(x_t, t, text, mask_d, text_keep=keep, residuals=residuals)
-            loss = _masked_mse(pred.float(), x0, mask_d)
+            loss = _masked_mse(pred.float(), x0, mask_d, weights)
+            if cfg.task == "control" and (cfg.traj_loss > 0 or cfg.pose_loss > 0):
+                features = pred.float() * std_d + mean_d
+                terms = control_position_loss(features, joints.to(device), controls.to(device), mask_d, skel)
+                loss = loss + cfg.traj_loss * terms.traj + cfg.pose_loss * terms.pose
+                for key, value in (("loss_traj", terms.traj), ("loss_pose", terms.pose)):
+                    extra_log[key] = extra_log.get(key, 0.0) + float(value.detach())
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         diagnose = cfg.diagnostics and cfg.task == "control" and main and (step + 1) % cfg.log_every == 0
@@ -241,8 +264,10 @@ def train(cfg: TrainConfig, *, progress: bool = True) -> RunResult:
                 row = {"step": done, "loss": running / n, "lr": _lr_at(cfg, step), "seconds": round(time.time() - t0, 2)}
                 if diagnose:
                     row |= {k: round(v, 6) for k, v in found.items()}
+                row |= {k: round(v / n, 6) for k, v in extra_log.items()}
                 log_rows.append(row)
                 running = 0.0
+                extra_log.clear()
                 if tb is not None:
                     tb.add_scalar("loss", row["loss"], done)
                 _write_csv(log_path, log_rows)

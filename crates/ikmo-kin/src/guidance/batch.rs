@@ -6,7 +6,7 @@ use rayon::prelude::*;
 
 use super::backward::backward;
 use super::forward::{denormalise_into, forward, Forward};
-use super::loss::{LossFn, Terms};
+use super::loss::{FeatureGrad, LossFn, Terms};
 use crate::error::Result;
 use crate::skeleton::Skeleton;
 
@@ -54,8 +54,13 @@ pub(super) fn sequence_grad(
 ) -> Terms {
     forward(&ws.x, used, n_joints, &mut ws.fwd);
     ws.g.fill([0.0; 3]);
-    let terms = loss(b, &ws.fwd, &mut ws.g, &mut ws.frame);
     ws.dx.fill(0.0);
+    let mut direct = FeatureGrad {
+        x: &ws.x,
+        dx: &mut ws.dx,
+        width: used,
+    };
+    let terms = loss(b, &ws.fwd, &mut ws.g, &mut ws.frame, &mut direct);
     backward(
         &ws.x,
         used,

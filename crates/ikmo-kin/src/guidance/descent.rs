@@ -5,7 +5,7 @@ use rayon::prelude::*;
 
 use super::batch::{sequence_grad, Workspace};
 use super::forward::{denormalise_into, Forward};
-use super::loss::{ikmo_loss, joints_loss, Terms};
+use super::loss::{ikmo_loss, joints_loss, FeatureGrad, Terms};
 use super::smoothing::TemporalSmoothing;
 use super::{check_controls, check_joint_targets, check_stats, sequence_of, Controls};
 use crate::error::{check_same, KinError, Result};
@@ -13,6 +13,8 @@ use crate::skeleton::Skeleton;
 
 /// What [`descend`] minimises.
 #[derive(Debug, Clone, Copy)]
+// One objective is built per kernel call and passed by reference: its size does not matter.
+#[allow(clippy::large_enum_variant)]
 pub enum Objective<'a> {
     /// IKMo's `α L_traj + (1−α) L_pose` (see [`guidance_loss_grad`](super::guidance_loss_grad)).
     Ikmo(Controls<'a>),
@@ -27,13 +29,15 @@ pub enum Objective<'a> {
 }
 
 impl Objective<'_> {
-    /// Whether frame `t` of sequence `b` carries any control, and a whole-body one (a
-    /// keyframe pose; for the joint objective, a target for any joint but the pelvis).
+    /// Whether frame `t` of sequence `b` carries any control, and one on the joints' positions
+    /// (a keyframe pose or a joint-path target; for the joint objective, a target for any
+    /// joint but the pelvis).
     fn frame_controls(&self, b: usize, t: usize) -> (bool, bool) {
         match self {
             Objective::Ikmo(c) => {
-                let keyframe = c.is_keyframe(b, t);
-                (c.traj_mask[[b, t]] || keyframe, keyframe)
+                // A joint-path target moves its joint's position dims as a keyframe does.
+                let local = c.is_keyframe(b, t) || c.has_path_target(b, t);
+                (c.traj_mask[[b, t]] || local, local)
             }
             Objective::Joints { mask, .. } => {
                 let m = mask.slice(ndarray::s![b, t, ..]);
@@ -118,11 +122,14 @@ pub fn descend(
         mean.slice(ndarray::s![..used]).to_vec(),
         std.slice(ndarray::s![..used]).to_vec(),
     );
-    let loss =
-        |b: usize, fwd: &Forward, g: &mut [[f32; 3]], scratch: &mut [[f32; 3]]| match objective {
-            Objective::Ikmo(c) => ikmo_loss(b, fwd, skel, c, g, scratch),
-            Objective::Joints { hint, mask } => joints_loss(b, fwd, skel, *hint, *mask, g),
-        };
+    let loss = |b: usize,
+                fwd: &Forward,
+                g: &mut [[f32; 3]],
+                scratch: &mut [[f32; 3]],
+                direct: &mut FeatureGrad| match objective {
+        Objective::Ikmo(c) => ikmo_loss(b, fwd, skel, c, g, scratch, direct),
+        Objective::Joints { hint, mask } => joints_loss(b, fwd, skel, *hint, *mask, g),
+    };
     let terms: Vec<Terms> = z
         .axis_iter_mut(Axis(0))
         .into_par_iter()

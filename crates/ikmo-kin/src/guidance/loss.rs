@@ -33,16 +33,83 @@ pub fn adaptive_alpha(l_traj: f64, l_pose: f64) -> f64 {
 /// Per-sequence loss terms `(first, second, weight)` of a loss front-end.
 pub(super) type Terms = (f32, f32, f32);
 
+/// The de-normalised position dims of a sequence (`x`, `[T, width]`) and the zeroed `∂L/∂x`
+/// (`dx`) a loss term that reads the features directly (the held body frame of body paths)
+/// writes into; the joints' gradient is added to `dx` after it, by the backward pass.
+pub(super) struct FeatureGrad<'w> {
+    pub(super) x: &'w [f32],
+    pub(super) dx: &'w mut [f32],
+    pub(super) width: usize,
+}
+
 /// A loss front-end: sequence `b`'s loss terms from its forward pass, writing `∂L/∂joints`
-/// into the zeroed `[T * J]` buffer, with a `[T]` buffer as scratch.
+/// into the zeroed `[T * J]` buffer (and any direct `∂L/∂x`), with a `[T]` buffer as scratch.
 pub(super) trait LossFn:
-    Fn(usize, &Forward, &mut [[f32; 3]], &mut [[f32; 3]]) -> Terms
+    Fn(usize, &Forward, &mut [[f32; 3]], &mut [[f32; 3]], &mut FeatureGrad) -> Terms
 {
 }
-impl<F: Fn(usize, &Forward, &mut [[f32; 3]], &mut [[f32; 3]]) -> Terms> LossFn for F {}
+impl<F: Fn(usize, &Forward, &mut [[f32; 3]], &mut [[f32; 3]], &mut FeatureGrad) -> Terms> LossFn
+    for F
+{
+}
 
-/// IKMo's loss of one sequence; writes `∂L/∂joints` into `g` (zeroed by the caller) and
-/// uses `traj_dirs` (`[T]`) as scratch; returns `(L_traj, L_pose, α)`.
+/// Joint `j`'s position in the body frame of row `r` (the position dims of one frame):
+/// root-relative in the root's heading, less the pelvis height.
+#[inline]
+fn body_position(r: &[f32], j: usize) -> [f32; 3] {
+    let k = 4 + 3 * (j - 1);
+    [r[k], r[k + 1] - r[3], r[k + 2]]
+}
+
+/// The joint-path targets of one sequence as `(distance sum, count)` in metres, and, with
+/// `weight`, their gradient added to `g` (world) and `direct.dx` (body, frame held).
+fn joint_paths(
+    seq: &SequenceControls,
+    fwd: &Forward,
+    n_joints: usize,
+    unit: f32,
+    direct: &mut FeatureGrad,
+    weight: Option<f32>,
+    g: &mut [[f32; 3]],
+) -> (f64, usize) {
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    let (world, body) = seq.paths();
+    if let Some(w) = world {
+        let (target, mask) = w.slices();
+        for (i, _) in mask.iter().enumerate().filter(|(_, &on)| on) {
+            let (d, dist) = metres_between(fwd.joints[i], &target[3 * i..3 * i + 3], unit);
+            sum += f64::from(dist);
+            n += 1;
+            if let (Some(k), true) = (weight, dist > 0.0) {
+                for (o, dc) in g[i].iter_mut().zip(d) {
+                    *o += k * dc / dist;
+                }
+            }
+        }
+    }
+    if let Some(bp) = body {
+        let (target, mask) = bp.slices();
+        let width = direct.width;
+        for (i, _) in mask.iter().enumerate().filter(|(_, &on)| on) {
+            let (t, j) = (i / n_joints, i % n_joints);
+            let row = &direct.x[t * width..(t + 1) * width];
+            let (d, dist) = metres_between(body_position(row, j), &target[3 * i..3 * i + 3], unit);
+            sum += f64::from(dist);
+            n += 1;
+            if let (Some(k), true) = (weight, dist > 0.0) {
+                let at = t * width + 4 + 3 * (j - 1);
+                for (o, dc) in direct.dx[at..at + 3].iter_mut().zip(d) {
+                    *o += k * dc / dist;
+                }
+            }
+        }
+    }
+    (sum, n)
+}
+
+/// IKMo's loss of one sequence; writes `∂L/∂joints` into `g` (zeroed by the caller) and the
+/// body paths' `∂L/∂x` into `direct`, and uses `traj_dirs` (`[T]`) as scratch; returns
+/// `(L_traj, L_pose, α)`, `L_traj` over the pelvis trajectory and the joint paths together.
 pub(super) fn ikmo_loss(
     b: usize,
     fwd: &Forward,
@@ -50,6 +117,7 @@ pub(super) fn ikmo_loss(
     c: &Controls,
     g: &mut [[f32; 3]],
     traj_dirs: &mut [[f32; 3]],
+    direct: &mut FeatureGrad,
 ) -> (f32, f32, f32) {
     let n_joints = skel.n_joints();
     let unit = skel.units_per_metre;
@@ -106,6 +174,10 @@ pub(super) fn ikmo_loss(
             pose_n += 1;
         }
     }
+    let (path_sum, path_n) = joint_paths(&seq, fwd, n_joints, unit, direct, None, g);
+    let pelvis_n = traj_n;
+    traj_sum += path_sum;
+    traj_n += path_n;
     let l_traj = if traj_n > 0 {
         traj_sum / traj_n as f64
     } else {
@@ -146,11 +218,16 @@ pub(super) fn ikmo_loss(
     }
     if traj_n > 0 {
         let w = (alpha / traj_n as f64) as f32 / unit;
-        for t in (0..frames).filter(|&t| traj_mask[t]) {
-            let (d, gt) = (traj_dirs[t], &mut g[t * n_joints]);
-            for k in 0..3 {
-                gt[k] += w * d[k];
+        if pelvis_n > 0 {
+            for t in (0..frames).filter(|&t| traj_mask[t]) {
+                let (d, gt) = (traj_dirs[t], &mut g[t * n_joints]);
+                for k in 0..3 {
+                    gt[k] += w * d[k];
+                }
             }
+        }
+        if path_n > 0 {
+            joint_paths(&seq, fwd, n_joints, unit, direct, Some(w), g);
         }
     }
     (l_traj as f32, l_pose as f32, alpha as f32)

@@ -10,6 +10,14 @@
 //! [`Controls::pose_joint_mask`] (a keyframe with no joint in `V_t` is no keyframe, so
 //! `σ_pose(t) = 0`). Align places the pose by its pelvis whether or not the pelvis is in `V_t`.
 //!
+//! Joint paths extend `L_traj` beyond the pelvis: it is the mean distance over every path
+//! target, the pelvis's trajectory points and each `(t, j)` of [`Controls::world_paths`]
+//! (`‖p_tj − w_tj‖`) and [`Controls::body_paths`] (`‖b_tj − c_tj‖`, with `b_tj` joint `j` in
+//! the body frame of frame `t`: relative to the pelvis, turned by the root's heading). The body
+//! frame is that of the features (`b_tj` is the root-relative position `x_t[ric_j]` less the
+//! pelvis height `x_t[3]`) and is held: a body-relative target moves its joint, not the body,
+//! so its gradient reaches only `x_t[ric_j]`.
+//!
 //! Distances are in metres (KIT millimetres are divided by 1000). The per-frame pose term
 //! is the mean joint distance, so both terms share a unit and the adaptive α compares like
 //! with like. The gradient is exact (reverse mode written out by hand) and is non-zero
@@ -63,6 +71,20 @@ pub struct Controls<'a> {
     /// the pose by its pelvis (joint 0), which therefore must be finite on a keyframe and
     /// should be in the mask.
     pub pose_joint_mask: Option<ArrayView3<'a, bool>>,
+    /// World-frame targets of any joints (a foot on a stepping stone); `None`: none.
+    pub world_paths: Option<JointTargets<'a>>,
+    /// Body-frame targets (relative to the pelvis and its heading; a wrist drawing a circle in
+    /// front of the chest while walking); `None`: none. The pelvis (joint 0) cannot have one.
+    pub body_paths: Option<JointTargets<'a>>,
+}
+
+/// Per-joint targets `[B, T, J, 3]` (skeleton units) where `mask` `[B, T, J]` is set.
+#[derive(Debug, Clone, Copy)]
+pub struct JointTargets<'a> {
+    /// The targets; read only where `mask` is set.
+    pub target: ArrayView4<'a, f32>,
+    /// Which joint-frames have a target.
+    pub mask: ArrayView3<'a, bool>,
 }
 
 impl<'a> Controls<'a> {
@@ -80,7 +102,17 @@ impl<'a> Controls<'a> {
             pose,
             pose_mask,
             pose_joint_mask: None,
+            world_paths: None,
+            body_paths: None,
         }
+    }
+
+    /// Whether frame `t` of sequence `b` has a joint-path target (world or body frame).
+    pub(crate) fn has_path_target(&self, b: usize, t: usize) -> bool {
+        [self.world_paths, self.body_paths]
+            .iter()
+            .flatten()
+            .any(|p| p.mask.slice(ndarray::s![b, t, ..]).iter().any(|&v| v))
     }
 
     /// Whether frame `t` of sequence `b` is a keyframe: its pose is set and (with a joint
@@ -162,6 +194,26 @@ fn check_controls(c: &Controls, batch: usize, frames: usize, n_joints: usize) ->
             &[batch, frames, n_joints],
         )?;
     }
+    for (name, mask_name, paths) in [
+        ("world_paths", "world_paths.mask", c.world_paths),
+        ("body_paths", "body_paths.mask", c.body_paths),
+    ] {
+        if let Some(p) = paths {
+            check_joint_targets_named(p.target, p.mask, batch, frames, n_joints, name, mask_name)?;
+        }
+    }
+    if let Some(p) = c.body_paths {
+        if let Some(b) =
+            (0..batch).find(|&b| p.mask.slice(ndarray::s![b, .., 0]).iter().any(|&v| v))
+        {
+            return Err(KinError::Shape {
+                arg: "body_paths.mask",
+                expected: "no target for the pelvis (joint 0): the body frame is the pelvis's"
+                    .into(),
+                got: format!("a pelvis target in sequence {b}"),
+            });
+        }
+    }
     // Checked per sequence in parallel: a serial pass here cost as much as the kernel.
     (0..batch).into_par_iter().try_for_each(|b| {
         let seq = SequenceControls::of(c, b);
@@ -219,6 +271,32 @@ struct SequenceControls<'a> {
     pose: CowArray<'a, f32, ndarray::Ix3>,
     pose_mask: CowArray<'a, bool, ndarray::Ix1>,
     pose_joint_mask: Option<CowArray<'a, bool, ndarray::Ix2>>,
+    world_paths: Option<SequenceTargets<'a>>,
+    body_paths: Option<SequenceTargets<'a>>,
+}
+
+/// One sequence's joint targets, row-major: `target [T, J, 3]`, `mask [T, J]`.
+pub(super) struct SequenceTargets<'a> {
+    target: CowArray<'a, f32, ndarray::Ix3>,
+    mask: CowArray<'a, bool, ndarray::Ix2>,
+}
+
+impl<'a> SequenceTargets<'a> {
+    fn of(p: &JointTargets<'a>, b: usize) -> Self {
+        Self {
+            target: sequence_of(p.target, b),
+            mask: sequence_of(p.mask, b),
+        }
+    }
+
+    /// `(target [T*J*3], mask [T*J])`.
+    pub(super) fn slices(&self) -> (&[f32], &[bool]) {
+        const MSG: &str = "sequence_of gives row-major arrays";
+        (
+            self.target.as_slice().expect(MSG),
+            self.mask.as_slice().expect(MSG),
+        )
+    }
 }
 
 impl<'a> SequenceControls<'a> {
@@ -229,7 +307,14 @@ impl<'a> SequenceControls<'a> {
             pose: sequence_of(c.pose, b),
             pose_mask: sequence_of(c.pose_mask, b),
             pose_joint_mask: c.pose_joint_mask.map(|m| sequence_of(m, b)),
+            world_paths: c.world_paths.map(|p| SequenceTargets::of(&p, b)),
+            body_paths: c.body_paths.map(|p| SequenceTargets::of(&p, b)),
         }
+    }
+
+    /// The world-frame and body-frame joint targets, where given.
+    pub(super) fn paths(&self) -> (Option<&SequenceTargets<'a>>, Option<&SequenceTargets<'a>>) {
+        (self.world_paths.as_ref(), self.body_paths.as_ref())
     }
 
     /// `(traj [T*3], traj_mask [T], pose [T*J*3], pose_mask [T])`.
@@ -285,14 +370,26 @@ fn check_joint_targets(
     frames: usize,
     n_joints: usize,
 ) -> Result<()> {
+    check_joint_targets_named(hint, mask, batch, frames, n_joints, "hint", "mask")
+}
+
+fn check_joint_targets_named(
+    hint: ArrayView4<f32>,
+    mask: ArrayView3<bool>,
+    batch: usize,
+    frames: usize,
+    n_joints: usize,
+    hint_name: &'static str,
+    mask_name: &'static str,
+) -> Result<()> {
     check_same(
-        "hint",
+        hint_name,
         hint.shape(),
         "[B, T, J, 3] of z",
         &[batch, frames, n_joints, 3],
     )?;
     check_same(
-        "mask",
+        mask_name,
         mask.shape(),
         "[B, T, J] of z",
         &[batch, frames, n_joints],
@@ -302,7 +399,7 @@ fn check_joint_targets(
             let v = hint[[b, t, j, k]];
             if on && !v.is_finite() {
                 return Err(KinError::NonFinite {
-                    arg: "hint",
+                    arg: hint_name,
                     index: vec![b, t, j, k],
                     value: f64::from(v),
                 });
@@ -327,8 +424,8 @@ pub fn guidance_loss_grad(
     check_stats(&z, &mean, &std, skel)?;
     let (batch, frames, _) = z.dim();
     check_controls(controls, batch, frames, skel.n_joints())?;
-    let (results, grad) = batched(z, mean, std, skel, |b, fwd, g, scratch| {
-        ikmo_loss(b, fwd, skel, controls, g, scratch)
+    let (results, grad) = batched(z, mean, std, skel, |b, fwd, g, scratch, direct| {
+        ikmo_loss(b, fwd, skel, controls, g, scratch, direct)
     })?;
     let pick =
         |f: fn(&(f32, f32, f32)) -> f32| Array1::from(results.iter().map(f).collect::<Vec<_>>());
@@ -357,7 +454,7 @@ pub fn joint_loss_grad(
     check_stats(&z, &mean, &std, skel)?;
     let (batch, frames, _) = z.dim();
     check_joint_targets(hint, mask, batch, frames, skel.n_joints())?;
-    let (results, grad) = batched(z, mean, std, skel, |b, fwd, g, _| {
+    let (results, grad) = batched(z, mean, std, skel, |b, fwd, g, _, _| {
         joints_loss(b, fwd, skel, hint, mask, g)
     })?;
     Ok((

@@ -431,3 +431,213 @@ fn no_controls_give_zero_loss_and_gradient() {
     assert_eq!(out.l_pose[0], 0.0);
     assert!(out.grad.iter().all(|&v| v == 0.0));
 }
+
+/// World targets on a few joints every third frame and body targets on others every fourth,
+/// for a batch of `b` sequences of `t` frames (skeleton units, the body ones near the chest).
+fn path_targets(b: usize, t: usize) -> (JointOwned, JointOwned) {
+    let world = JointOwned {
+        target: Array4::from_shape_fn((b, t, 22, 3), |(bi, ti, ji, k)| {
+            ((bi * 5 + ti * 7 + ji * 3 + k) % 13) as f32 * 0.1 - 0.6
+        }),
+        mask: Array3::from_shape_fn((b, t, 22), |(bi, ti, ji)| {
+            ti % 3 == bi % 3 && [7, 10, 15, 21].contains(&ji)
+        }),
+    };
+    let body = JointOwned {
+        target: Array4::from_shape_fn((b, t, 22, 3), |(bi, ti, ji, k)| {
+            ((bi * 3 + ti * 5 + ji + k * 7) % 9) as f32 * 0.1 - 0.4
+        }),
+        mask: Array3::from_shape_fn((b, t, 22), |(bi, ti, ji)| {
+            (ti + bi) % 4 == 1 && [20, 21, 15].contains(&ji)
+        }),
+    };
+    (world, body)
+}
+
+struct JointOwned {
+    target: Array4<f32>,
+    mask: Array3<bool>,
+}
+
+impl JointOwned {
+    fn view(&self) -> JointTargets<'_> {
+        JointTargets {
+            target: self.target.view(),
+            mask: self.mask.view(),
+        }
+    }
+}
+
+/// `L_traj` over the pelvis points and both kinds of path, recomputed from recovered joints
+/// (world) and from the features (body), the body frame's pelvis height read from `held`.
+fn path_terms_of(
+    z: &Array3<f32>,
+    held: &Array3<f32>,
+    c: &Controls,
+    world: &JointOwned,
+    body: &JointOwned,
+) -> Vec<f64> {
+    let j = recover_joints(z.view(), &HUMANML3D).unwrap();
+    let (b, t) = (z.shape()[0], z.shape()[1]);
+    let dist = |a: [f32; 3], b: [f32; 3]| {
+        let d = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+        f64::from(dot3(d, d).sqrt())
+    };
+    (0..b)
+        .map(|bi| {
+            let (mut sum, mut n) = (0.0, 0usize);
+            for ti in 0..t {
+                if c.traj_mask[[bi, ti]] {
+                    let p = [j[[bi, ti, 0, 0]], j[[bi, ti, 0, 1]], j[[bi, ti, 0, 2]]];
+                    let q = [
+                        c.traj[[bi, ti, 0]],
+                        c.traj[[bi, ti, 1]],
+                        c.traj[[bi, ti, 2]],
+                    ];
+                    sum += dist(p, q);
+                    n += 1;
+                }
+                for ji in 0..22 {
+                    let target = |o: &JointOwned| [0, 1, 2].map(|k| o.target[[bi, ti, ji, k]]);
+                    if world.mask[[bi, ti, ji]] {
+                        let p = [0, 1, 2].map(|k| j[[bi, ti, ji, k]]);
+                        sum += dist(p, target(world));
+                        n += 1;
+                    }
+                    if body.mask[[bi, ti, ji]] {
+                        let at = 4 + 3 * (ji - 1);
+                        let p = [
+                            z[[bi, ti, at]],
+                            z[[bi, ti, at + 1]] - held[[bi, ti, 3]],
+                            z[[bi, ti, at + 2]],
+                        ];
+                        sum += dist(p, target(body));
+                        n += 1;
+                    }
+                }
+            }
+            if n > 0 {
+                sum / n as f64
+            } else {
+                0.0
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn joint_paths_gradient_matches_finite_differences_with_the_body_frame_held() {
+    let (b, t) = (2, 12);
+    let inputs = Inputs::random(b, t, 21, |(bi, ti)| ti == 4 + bi);
+    let (world, body) = path_targets(b, t);
+    let c = Controls {
+        world_paths: Some(world.view()),
+        body_paths: Some(body.view()),
+        ..inputs.controls(None)
+    };
+    let z = &inputs.z;
+    let out = loss_grad_at_unit_stats(z, &c).unwrap();
+    let paths = path_terms_of(z, z, &c, &world, &body);
+    let poses = terms_of(z, &c);
+    for bi in 0..b {
+        assert!(
+            (f64::from(out.l_traj[bi]) - paths[bi]).abs() < 1e-5 * (1.0 + paths[bi]),
+            "l_traj {bi}"
+        );
+        assert!(
+            (f64::from(out.l_pose[bi]) - poses[bi].1).abs() < 1e-5,
+            "l_pose {bi}"
+        );
+    }
+    let alpha = out.alpha.to_vec();
+    let total = |zz: &Array3<f32>| -> Vec<f64> {
+        let lt = path_terms_of(zz, z, &c, &world, &body);
+        terms_of(zz, &c)
+            .iter()
+            .zip(&lt)
+            .zip(&alpha)
+            .map(|((&(_, lp), &lt), &a)| f64::from(a) * lt + (1.0 - f64::from(a)) * lp)
+            .collect()
+    };
+    let eps = 1e-2f32;
+    for bi in 0..b {
+        for ti in [0, 1, 4, 5, 9] {
+            for d in 0..67 {
+                let (mut zp, mut zm) = (z.clone(), z.clone());
+                zp[[bi, ti, d]] += eps;
+                zm[[bi, ti, d]] -= eps;
+                let fd = (total(&zp)[bi] - total(&zm)[bi]) / (2.0 * f64::from(eps));
+                let an = f64::from(out.grad[[bi, ti, d]]);
+                assert!(
+                    (fd - an).abs() < 2e-3 * (1.0 + fd.abs()),
+                    "dim ({bi},{ti},{d}): fd {fd} vs analytic {an}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn a_world_path_on_the_pelvis_is_a_trajectory_point() {
+    let (b, t) = (2, 10);
+    let inputs = Inputs::random(b, t, 5, |_| false);
+    let mut world = JointOwned {
+        target: Array4::zeros((b, t, 22, 3)),
+        mask: Array3::from_elem((b, t, 22), false),
+    };
+    for ((bi, ti), &on) in inputs.traj_mask.indexed_iter() {
+        if on {
+            world.mask[[bi, ti, 0]] = true;
+            for k in 0..3 {
+                world.target[[bi, ti, 0, k]] = inputs.traj[[bi, ti, k]];
+            }
+        }
+    }
+    let no_traj = Array2::from_elem((b, t), false);
+    let as_traj = loss_grad_at_unit_stats(&inputs.z, &inputs.controls(None)).unwrap();
+    let as_path = Controls {
+        traj_mask: no_traj.view(),
+        world_paths: Some(world.view()),
+        ..inputs.controls(None)
+    };
+    let as_path = loss_grad_at_unit_stats(&inputs.z, &as_path).unwrap();
+    for (a, p) in as_traj.l_traj.iter().zip(&as_path.l_traj) {
+        assert!((a - p).abs() < 1e-6);
+    }
+    for (a, p) in as_traj.grad.iter().zip(&as_path.grad) {
+        assert!((a - p).abs() < 1e-6);
+    }
+}
+
+#[test]
+fn a_body_path_on_the_pelvis_is_refused_and_a_nan_target_is_named() {
+    let (b, t) = (1, 6);
+    let inputs = Inputs::random(b, t, 9, |_| false);
+    let mut body = JointOwned {
+        target: Array4::zeros((b, t, 22, 3)),
+        mask: Array3::from_elem((b, t, 22), false),
+    };
+    body.mask[[0, 2, 0]] = true;
+    let c = Controls {
+        body_paths: Some(body.view()),
+        ..inputs.controls(None)
+    };
+    let err = loss_grad_at_unit_stats(&inputs.z, &c)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("body_paths.mask") && err.contains("pelvis"),
+        "{err}"
+    );
+    body.mask[[0, 2, 0]] = false;
+    body.mask[[0, 3, 20]] = true;
+    body.target[[0, 3, 20, 1]] = f32::NAN;
+    let c = Controls {
+        body_paths: Some(body.view()),
+        ..inputs.controls(None)
+    };
+    let err = loss_grad_at_unit_stats(&inputs.z, &c)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("body_paths"), "{err}");
+}
