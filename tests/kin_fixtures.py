@@ -53,3 +53,11 @@ def kit_offsets() -> np.ndarray:
         lengths[kit.joint_names.index(name)] = mm
     directions = kit.raw_offsets / np.maximum(np.linalg.norm(kit.raw_offsets, axis=-1, keepdims=True), 1e-9)
     return directions * lengths[:, None]
+
+
+def bone_variation(joints: np.ndarray) -> float:
+    """The largest (max − min) / mean over frames of any HumanML3D bone's length: 0 for a rigid skeleton."""
+    parents = np.asarray(HUMANML3D.parents)
+    child = np.flatnonzero(parents >= 0)
+    bones = np.linalg.norm(joints[:, child] - joints[:, parents[child]], axis=-1)
+    return float(((bones.max(0) - bones.min(0)) / bones.mean(0)).max())

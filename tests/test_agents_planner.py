@@ -138,3 +138,14 @@ def test_an_inline_path_drops_the_words_path_assumptions() -> None:
     assert not any("radius" in n for n in with_path.provenance.notes), with_path.provenance.notes
     from_words = plan("a person walks in a circle")
     assert any("no radius given" in n for n in from_words.provenance.notes)
+
+
+def test_one_pose_given_at_several_frames_keeps_each_frame() -> None:
+    """A pose file or library pose used twice (once stored by its source name, so every use
+    got the last frame) is a keyframe at each frame it was given."""
+    from ikmo.agents.keyframes import parse_keyframe_arg
+    from ikmo.agents.planner import PlanInputs, plan
+
+    inputs = PlanInputs(keyframes=[parse_keyframe_arg(k) for k in ("pose:arms-up@20", "pose:t-pose@60", "pose:arms-up@100")])
+    spec = plan("a person stands", inputs, length=140)
+    assert [(k.frame, k.source) for k in spec.keyframes] == [(20, "pose:arms-up"), (60, "pose:t-pose"), (100, "pose:arms-up")]

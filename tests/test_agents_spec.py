@@ -86,7 +86,7 @@ def test_dense_trajectory_with_gaps() -> None:
     ("change", "message"),
     [
         ({"keyframes": [{"frame": 300, "pose": neutral_pose().tolist()}]}, r"frame 300 is outside the motion, which has 196 frames"),
-        ({"length": 500}, "less than or equal to 196"),
+        ({"length": 1500}, "less than or equal to 1200"),
         ({"prompt": "   "}, "prompt is empty"),
         ({"keyframes": [{"frame": 5, "pose": (neutral_pose() * 1000).tolist()}]}, "millimetres"),
         ({"keyframes": [{"frame": 5, "pose": (neutral_pose() - [0, 0.96, 0]).tolist()}]}, "below the floor"),

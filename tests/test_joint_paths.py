@@ -17,6 +17,8 @@ from ikmo.pipeline import IKMoPipeline
 from ikmo.skeleton import HUMANML3D
 from ikmo.spec import MotionSpec
 
+from .kin_fixtures import bone_variation
+
 NAMES = HUMANML3D.joint_names
 WRIST = NAMES.index("right_wrist")
 CIRCLE_FRAMES = np.arange(30, 70)  # 2 s at 20 fps
@@ -39,11 +41,6 @@ def body_frame(m: MotionFile) -> np.ndarray:
     return np.stack([v[..., 0] * c + v[..., 2] * s, v[..., 1], -v[..., 0] * s + v[..., 2] * c], axis=-1)
 
 
-def bone_variation(joints: np.ndarray) -> float:
-    parents = np.asarray(HUMANML3D.parents)
-    child = np.flatnonzero(parents >= 0)
-    bones = np.linalg.norm(joints[:, child] - joints[:, parents[child]], axis=-1)
-    return float(((bones.max(0) - bones.min(0)) / bones.mean(0)).max())
 
 
 @pytest.fixture(scope="module")

@@ -91,7 +91,7 @@ def test_progress_stream_and_status(client, spec_json) -> None:
 @pytest.mark.parametrize(
     ("body", "words"),
     [
-        ({"prompt": "walk", "length": 500}, "length"),
+        ({"prompt": "walk", "length": 1500}, "length"),
         ({"spec": {"prompt": "walk", "length": 60}, "steps": 0}, "steps"),
         ({"spec": {"prompt": "walk", "length": 60}, "stepz": 10}, "stepz"),
         ({"spec": {"prompt": "walk", "length": 60}, "samples": 99}, "samples"),

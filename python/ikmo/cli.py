@@ -21,6 +21,7 @@ app = typer.Typer(
 # Modules that contribute commands, in the order `ikmo --help` lists them.
 AREAS: list[str] = [
     "ikmo.generate_cli",
+    "ikmo.edit_cli",
     "ikmo.serve.cli",
     "ikmo.kin_cli",
     "ikmo.train.cli",

@@ -59,6 +59,36 @@ def build_spec(
     return add_paths(plan(text, inputs, trajectory=trajectory, length=length), list(joint_paths), list(body_paths))
 
 
+def parse_texts(items: Sequence[str]) -> tuple[str | None, list[dict]]:
+    """``--text`` values → (prompt, text segments): ``"walk"`` is the prompt, ``"dance @200:400"``
+    the text of frames 200..399 (the first segment's text is the prompt when no plain one is given)."""
+    import re
+
+    from ikmo.errors import SpecError
+
+    prompt, segments = None, []
+    for item in items:
+        m = re.fullmatch(r"\s*(.*?)\s*@\s*(\d+)\s*:\s*(\d+)\s*", item)
+        if m is None:
+            if "@" in item:
+                raise SpecError(f"--text {item!r}: expected TEXT or 'TEXT @START:STOP' (frames), e.g. 'dance @200:400'")
+            if prompt is not None:
+                raise SpecError(f"--text {item!r}: give one plain prompt; time the others with @START:STOP")
+            prompt = item
+            continue
+        segments.append({"text": m.group(1), "start": int(m.group(2)), "stop": int(m.group(3))})
+    if prompt is None and segments:
+        prompt = segments[0]["text"]
+    return prompt, segments
+
+
+def with_texts(spec: MotionSpec, segments: list[dict]) -> MotionSpec:
+    """``spec`` with ``segments`` as its texts (validated again)."""
+    if not segments:
+        return spec
+    return MotionSpec.from_data({**spec.model_dump(mode="json"), "texts": segments}, where="the spec with timed --text")
+
+
 @dataclass
 class GenerateResult:
     """The motions of one call and what was written."""

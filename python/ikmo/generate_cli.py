@@ -13,13 +13,13 @@ if TYPE_CHECKING:
 
 
 def generate(
-    text: str = typer.Option(None, "--text", "-t", help="What the person does, in words."),
+    text: list[str] = typer.Option([], "--text", "-t", help="What the person does, in words; 'TEXT @START:STOP' times a text in a long motion (repeatable)."),
     trajectory: str = typer.Option(None, "--trajectory", help="Inline pelvis path, e.g. circle:radius=2 or 'line:length=3;hold'."),
     keyframe: list[str] = typer.Option([], "--keyframe", "-k", help="POSE_OR_IMAGE@FRAME (image, .npy/.json pose, or pose:NAME); repeatable."),
     joint_path: list[str] = typer.Option([], "--joint-path", help="JOINT:FILE world-frame targets of any joint (rows x,y,z per frame from 0, or frame,x,y,z; .npy/.json/.csv); repeatable."),
     body_path: list[str] = typer.Option([], "--body-path", help="JOINT:FILE targets relative to the pelvis and its heading (x left, y up, z forward); repeatable."),
     spec: Path = typer.Option(None, "--spec", help="A MotionSpec JSON file (from `ikmo plan`)."),
-    length: int = typer.Option(None, "--length", help="Frames at 20 fps (default: from the path, else 196)."),
+    length: int = typer.Option(None, "--length", help="Frames at 20 fps, up to 1200 (default: from the path, else 196); beyond 196 in overlapping windows."),
     out: Path = typer.Option(Path("motion.npz"), "--out", "-o", help="Output .npz (numbered when --num-samples > 1)."),
     bvh: Path = typer.Option(None, "--bvh", help="Also write a BVH file."),
     glb: Path = typer.Option(None, "--glb", help="Also write a glTF binary (GLB)."),
@@ -48,7 +48,9 @@ def generate(
         build_spec,
         load_pipeline,
         options_from_flags,
+        parse_texts,
         set_threads,
+        with_texts,
         write_outputs,
     )
 
@@ -58,9 +60,11 @@ def generate(
         from ikmo.export.rigs import target_rig
 
         target_rig(rig)  # a wrong name fails before any sampling
+        prompt, segments = parse_texts(text)
         motion_spec = build_spec(
-            text, spec_path=spec, trajectory=trajectory, keyframes=keyframe, length=length, joint_paths=joint_path, body_paths=body_path
+            prompt, spec_path=spec, trajectory=trajectory, keyframes=keyframe, length=length, joint_paths=joint_path, body_paths=body_path
         )
+        motion_spec = with_texts(motion_spec, segments)
         if not quiet:
             for w in motion_spec.warnings():
                 console.print(f"[yellow]note:[/] {w}")

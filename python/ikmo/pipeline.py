@@ -256,14 +256,33 @@ class IKMoPipeline:
             x = (planted - self.mean) / self.std * frame_mask[..., None]
         return x
 
+    def edit(
+        self,
+        motion: MotionFile,
+        *,
+        span: tuple[int, int] | None = None,
+        fill: int | None = None,
+        text: str | None = None,
+        keyframes: list[dict] | None = None,
+        keep_path: bool = True,
+        options: GenerationOptions | None = None,
+    ) -> MotionFile:
+        """``motion`` with frames ``span[0]..span[1]-1`` regenerated and the rest held exactly,
+        or (``fill=N``) every Nth frame kept and the frames between regenerated (:mod:`ikmo.edit`)."""
+        from ikmo.edit import edit_motion
+
+        return edit_motion(self, motion, span=span, fill=fill, text=text, keyframes=keyframes, keep_path=keep_path, options=options)
+
     def generate_spec(self, spec: MotionSpec, *, samples: int = 1, options: GenerationOptions | None = None) -> list[MotionFile]:
         """``samples`` finished motions for ``spec`` (sample ``i`` seeded ``options.seed + i``)
         as motion files, with their controls and provenance: what ``ikmo generate`` writes."""
         from ikmo.motion_file import MotionFile
 
-        if spec.length > self.ckpt.model_cfg.max_frames:
-            raise ShapeError(f"spec length: {spec.length} frames, the model generates at most {self.ckpt.model_cfg.max_frames}")
         opts = options or GenerationOptions()
+        if spec.length > self.ckpt.model_cfg.max_frames or spec.texts:
+            from ikmo.long import long_motion_file
+
+            return [long_motion_file(self, spec, seed=s, options=opts) for s in opts.sample_seeds(samples)]
         controls = spec.to_controls()
         start = time.time()
         gen = self.generate([spec.prompt] * samples, [spec.length] * samples, controls.repeat(samples), opts)

@@ -1,7 +1,7 @@
 """``MotionSpec``: the one validated description of a motion that planning hands to generation.
 
-A spec holds a text prompt, a length in frames (20 fps, at most 196), keyframe poses at
-frames, a pelvis trajectory (dense points or parametric segments) and provenance. It is plain
+A spec holds a text prompt (and texts per frame range), a length in frames (20 fps, at most
+1 200; beyond the model's 196 in overlapping windows), keyframe poses at frames, joint paths, a pelvis trajectory (dense points or parametric segments) and provenance. It is plain
 JSON with a published JSON Schema (``ikmo plan --schema``): a user can write one by hand, an
 LLM can produce one, ``ikmo plan`` builds one from images and words, and ``ikmo generate
 --spec`` consumes it through :meth:`MotionSpec.to_controls`.
@@ -50,7 +50,8 @@ if TYPE_CHECKING:
     from ikmo.control import Controls
 
 FPS = HUMANML3D.fps  # 20
-MAX_FRAMES = HUMANML3D.max_frames  # 196
+MAX_FRAMES = HUMANML3D.max_frames  # 196: the model's window
+MAX_LENGTH = 1200  # frames (60 s): longer specs are generated as overlapping windows (ikmo.long)
 N_JOINTS = HUMANML3D.n_joints  # 22
 
 # Physical limits. Errors mean "no person can do this"; warnings mean "the model has rarely seen it".
@@ -217,6 +218,22 @@ class SegmentTrajectory(BaseModel):
 Trajectory = Annotated[DenseTrajectory | GroundTrajectory | SegmentTrajectory, Field(discriminator="kind")]
 
 
+class TextSegment(BaseModel):
+    """What the person does over frames ``start..stop-1`` of a long motion."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    text: str = Field(..., min_length=1)
+    start: int = Field(..., ge=0)
+    stop: int = Field(..., ge=1)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> TextSegment:
+        if self.stop <= self.start:
+            raise ValueError(f"stop {self.stop} must come after start {self.start}")
+        return self
+
+
 class Provenance(BaseModel):
     """Who made the spec from what; free-form extras are kept."""
 
@@ -238,7 +255,13 @@ class MotionSpec(BaseModel):
 
     version: Literal[1] = 1
     prompt: str = Field(..., min_length=1, description="what the person does, in words")
-    length: int = Field(..., ge=2, le=MAX_FRAMES, description=f"motion length in frames at {FPS:g} fps (at most {MAX_FRAMES})")
+    length: int = Field(
+        ..., ge=2, le=MAX_LENGTH,
+        description=f"motion length in frames at {FPS:g} fps (at most {MAX_LENGTH}; beyond {MAX_FRAMES} in overlapping windows)",
+    )  # fmt: skip
+    texts: list[TextSegment] = Field(
+        default_factory=list, description="text per frame range of a long motion (the prompt covers the rest); each starts a window"
+    )
     keyframes: list[Keyframe] = Field(default_factory=list)
     trajectory: Trajectory | None = None
     joint_paths: list[JointPath] = Field(
@@ -464,6 +487,13 @@ def _check(spec: MotionSpec) -> tuple[list[str], list[str]]:
             )
 
     _check_paths(spec, errors, warnings)
+    last = 0
+    for i, seg in enumerate(sorted(spec.texts, key=lambda g: g.start)):
+        if seg.stop > T:
+            errors.append(f"texts[{i}] ({seg.text!r}): frames {seg.start}:{seg.stop} run past the motion's {T} frames")
+        if seg.start < last:
+            errors.append(f"texts[{i}] ({seg.text!r}): starts at frame {seg.start}, inside the segment before (until {last})")
+        last = max(last, seg.stop)
 
     tr = spec.trajectory
     if isinstance(tr, (DenseTrajectory, GroundTrajectory)) and len(tr.points) != T:

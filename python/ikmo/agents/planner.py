@@ -34,6 +34,7 @@ from ikmo.errors import SpecError
 from ikmo.spec import (
     FPS,
     MAX_FRAMES,
+    MAX_LENGTH,
     Keyframe,
     MotionSpec,
     Provenance,
@@ -64,7 +65,7 @@ class PlanDraft(BaseModel):
     model_config = ConfigDict(extra="forbid", title="IKMo plan draft")
 
     prompt: str = Field(..., min_length=1, description="the motion in words, like a HumanML3D caption")
-    length: int = Field(MAX_FRAMES, ge=2, le=MAX_FRAMES, description="frames at 20 fps")
+    length: int = Field(MAX_FRAMES, ge=2, le=MAX_LENGTH, description="frames at 20 fps")
     trajectory: SegmentTrajectory | None = Field(None, description="the pelvis path; null = not controlled")
     keyframes: list[DraftKeyframe] = Field(default_factory=list)
     questions: list[str] = Field(default_factory=list, description="what to ask the user before the plan is complete")
@@ -356,7 +357,10 @@ def compose_spec(draft: PlanDraft, inputs: PlanInputs | None = None, *, request:
     inputs = inputs or PlanInputs()
     notes = list(draft.notes)
     length = draft.length
-    provided = {k.source: k for k in inputs.keyframes}
+    # The user's keyframes by source, in order: one pose file may be given at several frames.
+    provided: dict[str, list[KeyframeRequest]] = {}
+    for k in inputs.keyframes:
+        provided.setdefault(k.source, []).append(k)
     sources: list[str] = []
     estimates: list[PoseEstimate] = []
     frames: list[int | None] = []
@@ -364,12 +368,15 @@ def compose_spec(draft: PlanDraft, inputs: PlanInputs | None = None, *, request:
     video_flags: list[bool] = []
     # The user's keyframes always count, even if a draft forgot one.
     wanted = list(draft.keyframes)
-    named = {k.source for k in wanted}
+    named = [k.source for k in wanted]
     for k in inputs.keyframes:
-        if k.source not in named:
+        if k.source in named:
+            named.remove(k.source)
+        else:
             wanted.append(DraftKeyframe(source=k.source, frame=k.frame, description=k.description))
     for dk in wanted:
-        req = provided.get(dk.source)
+        queue = provided.get(dk.source)
+        req = queue.pop(0) if queue else None
         if req is not None and req.pose is not None:
             est = PoseEstimate(pose=np.asarray(req.pose, dtype=np.float32), source=dk.source, estimator="given")
         else:

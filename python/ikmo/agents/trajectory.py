@@ -326,7 +326,7 @@ def time_segments(
             raise SpecError(
                 f"the path is {untimed_length:.1f} m long but only {max(room, 0):.1f} s are left for it in a "
                 f"{frames}-frame motion: that needs {untimed_length / max(room, 1e-9):.1f} m/s. Give a speed "
-                f"(e.g. speed=3 to run), a shorter path or a longer motion (at most 196 frames)"
+                f"(e.g. speed=3 to run), a shorter path or a longer motion (at most 1200 frames)"
             )
         if v > 1.8:
             notes.append(f"the path needs {v:.2f} m/s to fit the motion: that is faster than walking")
@@ -343,7 +343,7 @@ def time_segments(
     if used > total + 1e-6:
         raise SpecError(
             f"the path takes {used:.1f} s but the motion lasts {total:.2f} s ({frames} frames at {fps:g} fps): "
-            f"raise the speed, shorten the path or lengthen the motion (at most 196 frames)"
+            f"raise the speed, shorten the path or lengthen the motion (at most 1200 frames)"
         )
     return [float(s) for s in speeds], [float(d) for d in durations], notes  # type: ignore[arg-type]
 

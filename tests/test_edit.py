@@ -1,0 +1,120 @@
+"""``ikmo edit``: a span of a motion regenerated, the rest held exactly; ``--fill`` in-betweening;
+bad input refused with nothing written. Checked on the written files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from ikmo.cli import app
+from ikmo.motion_file import MotionFile
+
+from .kin_fixtures import bone_variation
+
+SPAN = (60, 120)
+
+
+def boundary_speed(joints: np.ndarray, frame: int, half: int = 2) -> float:
+    """Mean joint speed (m/frame) over the frames ``frame - half .. frame + half`` around a boundary."""
+    steps = np.linalg.norm(np.diff(joints[frame - half - 1 : frame + half], axis=0), axis=-1)
+    return float(steps.mean())
+
+
+
+
+@pytest.fixture(scope="module")
+def walk(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("walk") / "walk.npz"
+    res = CliRunner().invoke(app, ["generate", "--quiet", "--text", "a person walks forward", "--trajectory", "line:length=4", "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    return out
+
+
+@pytest.fixture(scope="module")
+def edited(walk: Path) -> tuple[MotionFile, MotionFile]:
+    out = walk.with_name("edited.npz")
+    res = CliRunner().invoke(app, ["edit", str(walk), "-o", str(out), "--span", f"{SPAN[0]}:{SPAN[1]}", "--quiet",
+                                   "--text", "a person waves both arms while walking"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    return MotionFile.load(walk), MotionFile.load(out)
+
+
+def test_frames_outside_the_span_are_the_input_and_the_span_is_new(edited) -> None:
+    before, after = edited
+    held = np.ones(len(before.joints), bool)
+    held[SPAN[0] : SPAN[1]] = False
+    assert after.joints.shape == before.joints.shape
+    assert np.abs(after.joints[held] - before.joints[held]).max() <= 1e-3
+    assert np.abs(after.joints[~held] - before.joints[~held]).max() > 0.05  # the span was regenerated
+    assert after.text == "a person waves both arms while walking"
+    assert after.meta["edit"]["span"] == list(SPAN)
+    assert bone_variation(after.joints) < 0.01
+
+
+def test_the_span_joins_the_held_frames_at_their_own_speed(edited) -> None:
+    before, after = edited
+    for frame in SPAN:
+        ratio = boundary_speed(after.joints, frame) / boundary_speed(before.joints, frame)
+        assert 0.8 <= ratio <= 1.2, (frame, ratio)
+
+
+def test_the_api_holds_the_frames_outside_the_span(walk: Path) -> None:
+    from ikmo.pipeline import GenerationOptions, IKMoPipeline
+
+    motion = MotionFile.load(walk)
+    out = IKMoPipeline.from_pretrained().edit(motion, span=(150, 196), text="a person stops and stands",
+                                              options=GenerationOptions(steps=20))  # fmt: skip
+    assert np.abs(out.joints[:150] - motion.joints[:150]).max() <= 1e-3
+    assert boundary_speed(out.joints, 150) / boundary_speed(motion.joints, 150) == pytest.approx(1.0, abs=0.2)
+
+
+def test_fill_keeps_every_tenth_frame_and_regenerates_the_rest(shared: Path, tmp_path: Path) -> None:
+    src = shared / "reference" / "humanml3d" / "new_joints" / "012314.npy"
+    if not src.is_file():
+        pytest.skip(f"needs {src}")
+    joints = np.load(src).astype(np.float32)
+    MotionFile(joints=joints, text="a person serves in tennis").save(tmp_path / "real.npz")
+    res = CliRunner().invoke(app, ["edit", str(tmp_path / "real.npz"), "-o", str(tmp_path / "filled.npz"), "--fill", "10",
+                                   "--quiet", "--steps", "20"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    filled = MotionFile.load(tmp_path / "filled.npz")
+    kept = np.r_[np.arange(0, len(joints), 10), len(joints) - 1]
+    assert np.abs(filled.joints[kept] - joints[kept]).max() <= 1e-3
+    between = np.setdiff1d(np.arange(len(joints)), kept)
+    assert np.isfinite(filled.joints).all()
+    # Close to the real motion between the kept frames: the same order as interpolating them.
+    interpolated = np.stack([np.stack([np.interp(np.arange(len(joints)), kept, joints[kept, j, k]) for k in range(3)], -1)
+                             for j in range(joints.shape[1])], 1)  # fmt: skip
+    ours = np.linalg.norm(filled.joints[between] - joints[between], axis=-1).mean()
+    lerp = np.linalg.norm(interpolated[between] - joints[between], axis=-1).mean()
+    assert ours < 3 * lerp + 0.02, (ours, lerp)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--span", "150:260"], "must lie inside the motion's 196 frames"),
+        (["--span", "90:60"], "must lie inside"),
+        (["--span", "0:196"], "is the whole motion"),
+        (["--span", "sixty"], "expected START:STOP"),
+        (["--span", "40:80", "--fill", "10"], "not both"),
+        ([], "give a span"),
+    ],
+)
+def test_bad_spans_are_refused_and_nothing_is_written(walk: Path, tmp_path: Path, args, message) -> None:
+    out = tmp_path / "out.npz"
+    res = CliRunner().invoke(app, ["edit", str(walk), "-o", str(out), "--quiet", *args])
+    assert res.exit_code == 2, res.output
+    assert message in res.output.replace("\n", " "), res.output
+    assert not out.exists()
+
+
+def test_a_motion_of_another_skeleton_or_a_missing_file_is_refused(tmp_path: Path) -> None:
+    MotionFile(joints=np.zeros((40, 21, 3), np.float32) + np.arange(21)[None, :, None] * 10.0, skeleton="kit", fps=12.5).save(tmp_path / "kit.npz")
+    for src, message in ((tmp_path / "kit.npz", "a kit motion, but the model generates humanml3d"), (tmp_path / "nope.npz", "no such motion file")):
+        res = CliRunner().invoke(app, ["edit", str(src), "-o", str(tmp_path / "out.npz"), "--span", "10:20", "--quiet"])
+        assert res.exit_code == 2 and message in res.output.replace("\n", " "), res.output
+        assert not (tmp_path / "out.npz").exists()
