@@ -92,9 +92,13 @@ def pose_dist(joints: _F32Array, poses: _F32Array, pose_mask: _BoolArray, skelet
 def guidance_loss_grad(
     z: _F32Array, mean: _F32Array, std: _F32Array, traj: _F32Array, traj_mask: _BoolArray,
     pose: _F32Array, pose_mask: _BoolArray, skeleton_name: str, pose_joint_mask: _BoolArray | None = None,
+    world_path: _F32Array | None = None, world_path_mask: _BoolArray | None = None,
+    body_path: _F32Array | None = None, body_path_mask: _BoolArray | None = None,
 ) -> tuple[_F32Array, _F32Array, _F32Array, _F32Array]:
     """``(l_traj [B], l_pose [B], alpha [B], grad [B, T, D])`` of the Motion Optimization
-    loss; ``pose_joint_mask`` ``[B, T, J]`` picks the joints of each keyframe that count."""
+    loss; ``pose_joint_mask`` ``[B, T, J]`` picks the joints of each keyframe that count;
+    ``world_path``/``body_path`` ``[B, T, J, 3]`` with their masks ``[B, T, J]`` are joint
+    targets in the world and the body frame, counted with the trajectory in ``l_traj``."""
 
 def joint_loss_grad(
     z: _F32Array, mean: _F32Array, std: _F32Array, hint: _F32Array, mask: _BoolArray, skeleton_name: str
@@ -106,6 +110,8 @@ def guidance_descend(
     pose: _F32Array, pose_mask: _BoolArray, skeleton_name: str, step: _F32Array,
     precondition: _F32Array | None, iters: int, anneal: bool, smooth_frames: float = 0.0,
     pose_joint_mask: _BoolArray | None = None,
+    world_path: _F32Array | None = None, world_path_mask: _BoolArray | None = None,
+    body_path: _F32Array | None = None, body_path_mask: _BoolArray | None = None,
 ) -> tuple[_F32Array, _F32Array]:
     """``iters`` descent steps on ``z`` (in place) toward IKMo's objective; returns
     ``(l_traj [B], l_pose [B])`` at the last iterate evaluated."""
