@@ -207,3 +207,21 @@ def test_path_files_read_as_rows_per_frame_csv_and_json(tmp_path) -> None:
     with pytest.raises(SpecError, match="already sets head at frame 4"):
         MotionSpec.from_data({"prompt": "x", "length": 20, "joint_paths": [
             {"joint": "head", "frames": [4], "points": [[0, 1.6, 0]]}, {"joint": "head", "frames": [4], "points": [[0, 1.6, 0.1]]}]})
+
+
+def test_a_path_alone_is_followed(pipe: IKMoPipeline) -> None:
+    """No trajectory and no keyframe, only a body path: Motion Optimization still runs (it was
+    skipped when neither of the paper's two controls was given)."""
+    from ikmo.pipeline import GenerationOptions
+
+    rows = circle_rows()
+    spec = MotionSpec.from_data({"prompt": "a person stands", "length": 80, "body_paths": [
+        {"joint": "right_wrist", "frames": rows[:, 0].astype(int).tolist(), "points": rows[:, 1:].tolist()}]})  # fmt: skip
+    frames = rows[:, 0].astype(int)
+    m = pipe.generate_spec(spec, options=GenerationOptions(steps=20))[0]
+    err = np.linalg.norm(body_frame(m)[frames, WRIST] - rows[:, 1:], axis=-1)
+    assert err.max() <= 0.02, err.max()
+    # ... and by the sampler itself, not only by finishing's limb bending.
+    gen = pipe.generate([spec.prompt], [spec.length], spec.to_controls(), GenerationOptions(steps=20))
+    raw = kinematics.body_positions(torch.from_numpy(gen.raw_features))[0, frames, WRIST].numpy()
+    assert np.linalg.norm(raw - rows[:, 1:], axis=-1).max() <= 0.02

@@ -221,7 +221,7 @@ class IKMoPipeline:
         control_inputs = None
         if use_controls:
             control_inputs = {k: v.to(self.device) for k, v in encoder_inputs(controls, self.skeleton, self.ckpt.control_cfg).items()}
-        has_targets = bool(controls.traj_mask.any() or controls.pose_mask.any())
+        has_targets = bool(controls.traj_mask.any() or controls.pose_mask.any() or controls.has_paths)
         guidance = self.guidance_config(opts)
         guide = None
         if guidance is not None and has_targets:
