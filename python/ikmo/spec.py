@@ -27,6 +27,7 @@ from __future__ import annotations
 import itertools
 import json
 import re
+from dataclasses import replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal
@@ -362,6 +363,7 @@ class MotionSpec(BaseModel):
             joint_mask[kf.frame] = kf.target_joints()
         traj = np.where(traj_mask[:, None], traj, 0.0).astype(np.float32)
         controls = Controls.from_numpy(traj, traj_mask, poses, pose_mask, joint_mask)
+        extra = {}
         for kind, paths in (("world_path", self.joint_paths), ("body_path", self.body_paths)):
             if not paths:
                 continue
@@ -370,10 +372,8 @@ class MotionSpec(BaseModel):
             for path in paths:
                 target[path.frames, path.index] = path.array()
                 mask[path.frames, path.index] = True
-            setattr(controls, kind, _as_tensor(target)[None])
-            setattr(controls, f"{kind}_mask", _as_tensor(mask)[None])
-        controls.__post_init__()  # checks the paths' shapes and values
-        return controls
+            extra[kind], extra[f"{kind}_mask"] = _as_tensor(target)[None], _as_tensor(mask)[None]
+        return replace(controls, **extra) if extra else controls  # replace validates the paths
 
 
 def _as_tensor(a: np.ndarray):  # torch is imported lazily
