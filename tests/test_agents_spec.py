@@ -172,3 +172,27 @@ def test_ground_trajectory_takes_its_height_from_the_skeleton_and_keyframes() ->
         MotionSpec.from_data({"prompt": "walk", "length": 80, "trajectory": {"kind": "ground", "points": points[:50]}})
     with pytest.raises(SpecError, match="NaN"):
         MotionSpec.from_data({"prompt": "walk", "length": 80, "trajectory": {"kind": "ground", "points": [[float("nan"), 0.0]] * 80}})
+
+
+def test_a_pose_in_another_joint_order_is_refused_but_another_rigs_proportions_are_not() -> None:
+    pose = neutral_pose()
+    shuffled = pose[np.r_[0, 2, 1, 3, 5, 4, 6, 8, 7, 9, 11, 10, 12, 14, 13, 15, 17, 16, 21, 20, 19, 18]]  # elbows and wrists crossed
+    with pytest.raises(SpecError, match="is the joint order HumanML3D's"):
+        MotionSpec.from_data(_spec(keyframes=[{"frame": 40, "pose": shuffled.tolist()}]))
+    # A Bandai take's shoulder bones are 40 % of HumanML3D's and its neck half: a real rig, accepted.
+    rig = pose.copy()
+    names = list(HUMANML3D.joint_names)
+    parents = np.asarray(HUMANML3D.parents)
+    for name, scale in (("left_shoulder", 0.4), ("right_shoulder", 0.4), ("neck", 0.5)):
+        j = names.index(name)
+        below = [j] + [k for k in range(22) if j in _ancestors(k, parents)]
+        rig[below] -= (1 - scale) * (pose[j] - pose[parents[j]])
+    MotionSpec.from_data(_spec(keyframes=[{"frame": 40, "pose": rig.tolist()}]))
+
+
+def _ancestors(k: int, parents: np.ndarray) -> set[int]:
+    out = set()
+    while parents[k] >= 0:
+        k = int(parents[k])
+        out.add(k)
+    return out

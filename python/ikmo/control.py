@@ -47,6 +47,8 @@ class Controls:
     world_path_mask: torch.Tensor | None = None
     body_path: torch.Tensor | None = None
     body_path_mask: torch.Tensor | None = None
+    facing: torch.Tensor | None = None  # [B, T] headings (radians about +Y, 0 faces +Z) ...
+    facing_mask: torch.Tensor | None = None  # ... [B, T] at these frames
 
     def __post_init__(self) -> None:
         b, t = self.traj_mask.shape
@@ -66,6 +68,11 @@ class Controls:
             if target is not None:
                 checks += [(kind, target, (b, t, j, 3)), (f"{kind}_mask", mask, (b, t, j))]
                 setattr(self, f"{kind}_mask", mask.bool())
+        if (self.facing is None) != (self.facing_mask is None):
+            raise ShapeError("controls.facing and controls.facing_mask: give both or neither")
+        if self.facing is not None:
+            checks += [("facing", self.facing, (b, t)), ("facing_mask", self.facing_mask, (b, t))]
+            self.facing_mask = self.facing_mask.bool()
         for name, arr, shape in checks:
             if tuple(arr.shape) != shape:
                 raise ShapeError(f"controls.{name}: expected {list(shape)}, got {list(arr.shape)}")
@@ -79,7 +86,8 @@ class Controls:
         seen = self.pose_mask[..., None] & self.joint_mask
         for name, arr, mask in (("traj", self.traj, self.traj_mask), ("poses", self.poses, seen),
                                 ("world_path", self.world_path, self.world_path_mask),
-                                ("body_path", self.body_path, self.body_path_mask)):  # fmt: skip
+                                ("body_path", self.body_path, self.body_path_mask),
+                                ("facing", self.facing, self.facing_mask)):  # fmt: skip
             if arr is not None and not torch.isfinite(arr[mask]).all():
                 raise SpecError(f"controls.{name}: NaN or infinity at a controlled frame")
 
@@ -111,6 +119,12 @@ class Controls:
         names = ("world_path", "world_path_mask", "body_path", "body_path_mask")
         return {n: getattr(self, n) for n in names if getattr(self, n) is not None}
 
+    def finish_arrays(self) -> dict[str, torch.Tensor]:
+        """The targets finishing meets on the finished motion beyond trajectory and keyframes:
+        the joint paths and the facing headings that are set."""
+        extra = {n: getattr(self, n) for n in ("facing", "facing_mask") if getattr(self, n) is not None}
+        return {**self.path_arrays(), **extra}
+
     @property
     def batch(self) -> int:
         return int(self.traj_mask.shape[0])
@@ -126,7 +140,7 @@ class Controls:
 
     def _arrays(self) -> tuple[torch.Tensor | None, ...]:
         return (self.traj, self.traj_mask, self.poses, self.pose_mask, self.joint_mask,
-                self.world_path, self.world_path_mask, self.body_path, self.body_path_mask)  # fmt: skip
+                self.world_path, self.world_path_mask, self.body_path, self.body_path_mask, self.facing, self.facing_mask)  # fmt: skip
 
     def _map(self, f) -> Controls:
         return Controls(*(None if x is None else f(x) for x in self._arrays()))

@@ -14,13 +14,15 @@ and whose planted feet may slide. Finishing makes one motion that every output a
 3. **Pelvis on its path** (:func:`pin_pelvis`): where Motion Optimization left the pelvis
    off a trajectory point, the body is translated onto it, the correction fading out over the
    neighbouring frames (``meta["pelvis_correction_m"]`` in a motion file says how far).
-4. **Joint paths reached** (:func:`ikmo.reach.reach_paths`): each joint with a path target
+4. **Facing met** (:func:`face_headings`): on frames with a facing target the body turns about
+   its pelvis to face it, the turn fading out over the frames around.
+5. **Joint paths reached** (:func:`ikmo.reach.reach_paths`): each joint with a path target
    bent onto it by its limb (FABRIK, bones kept), body-frame targets placed by the pelvis and
    the sampler's heading; the skeleton fitted again and the pelvis pinned again after it.
-5. **Foot clean-up** (:func:`ikmo.postprocess.fix_foot_skating`, HumanML3D): grounded feet
+6. **Foot clean-up** (:func:`ikmo.postprocess.fix_foot_skating`, HumanML3D): grounded feet
    pinned by two-bone IK, which keeps bone lengths; the pelvis, keyframe frames and frames
    with a path target on a leg do not move.
-6. **Features from the final joints** (:func:`features_for_joints`): the sampler's heading;
+7. **Features from the final joints** (:func:`features_for_joints`): the sampler's heading;
    the root velocities and height, root-relative positions and local velocities recomputed
    from the final joints in that heading; rotations and contacts from HumanML3D's
    processing of the final joints. Recovering the features gives back the joints.
@@ -41,6 +43,10 @@ from ikmo.postprocess import LEGS, fix_foot_skating
 from ikmo.reach import body_to_world, reach_paths
 from ikmo.skeleton import Skeleton
 
+#: Rounds of bending onto joint-path targets and re-fitting the rigid skeleton, until every
+#: target is within the tolerance.
+REACH_ROUNDS = 4
+REACH_TOLERANCE_M = 0.005
 #: The joints foot clean-up moves (HumanML3D's hips, knees, ankles and toes).
 LEG_JOINTS: tuple[int, ...] = tuple(sorted(j for leg in LEGS.values() for j in leg))
 
@@ -191,6 +197,26 @@ def pin_pelvis(joints: np.ndarray, traj: np.ndarray, traj_mask: np.ndarray, sigm
     return (np.asarray(joints, np.float64) + spread(miss, traj_mask, sigma)[:, None]).astype(np.float32)
 
 
+def face_headings(joints: np.ndarray, facing: np.ndarray, facing_mask: np.ndarray, skeleton: Skeleton) -> np.ndarray:
+    """``[T, J, 3]`` the motion turned about each frame's pelvis (the vertical through it) so
+    the body faces ``facing [T]`` (radians; 0 faces +Z, HumanML3D's hips-and-shoulders facing)
+    on the ``facing_mask [T]`` frames, the turn fading out over the frames around
+    (:func:`spread`, on the wrapped heading error). The pelvis stays where it is."""
+    from ikmo.agents.geometry import facing_yaw, rot_y
+
+    mask = np.asarray(facing_mask, bool)
+    out = np.asarray(joints, np.float64).copy()
+    if not mask.any():
+        return out.astype(np.float32)
+    miss = np.zeros((len(out), 1))
+    for t in np.flatnonzero(mask):
+        miss[t, 0] = math.remainder(float(facing[t]) - facing_yaw(out[t], skeleton), 2 * math.pi)
+    turn = spread(miss, mask)[:, 0]
+    for t in np.flatnonzero(np.abs(turn) > 1e-9):
+        out[t] = (out[t] - out[t, 0]) @ rot_y(turn[t]).T + out[t, 0]
+    return out.astype(np.float32)
+
+
 def features_for_joints(joints: np.ndarray, features: np.ndarray, skeleton: Skeleton) -> np.ndarray:
     """``[T, D]`` features that recover to ``joints [T, J, 3]`` (whose pelvis starts above the
     origin), keeping the heading of ``features [T, D]`` (the sampler's root rotation)."""
@@ -267,6 +293,8 @@ def finish_motion(
     world_path_mask: np.ndarray | None = None,
     body_path: np.ndarray | None = None,
     body_path_mask: np.ndarray | None = None,
+    facing: np.ndarray | None = None,
+    facing_mask: np.ndarray | None = None,
     options: FinishOptions | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(features [T, D], joints [T, J, 3])`` of the finished motion from the sampler's
@@ -274,7 +302,8 @@ def finish_motion(
     ``traj_mask [T]`` and the keyframe ``poses [T, J, 3]`` at ``pose_mask [T]`` (their joints
     in ``joint_mask [T, J]``: a joint left out does not shape the skeleton). Frames where a leg
     joint has a joint-path target (``world_path``/``body_path`` with their masks ``[T, J]``)
-    are left to Motion Optimization by the foot clean-up, as keyframes are."""
+    are left to Motion Optimization by the foot clean-up, as keyframes are. ``facing [T]`` at
+    ``facing_mask [T]``: the body's heading (radians, 0 faces +Z) on those frames."""
     opts = options or FinishOptions()
     features = np.asarray(features, np.float32)
     if features.ndim != 2 or features.shape[1] != skeleton.feature_dim or features.shape[0] < 2:
@@ -288,11 +317,17 @@ def finish_motion(
     if keyframes is not None and keyframes.any() and poses is not None:
         joints = snap_keyframes(joints, skeleton, poses, keyframes, joint_mask, traj, traj_mask)
         joints = rigid_joints(joints, skeleton, shapes, seen)  # the bent chest and pelvis made rigid again
+    if facing is not None and facing_mask is not None:
+        joints = face_headings(joints, facing, facing_mask, skeleton)
     if traj is not None and traj_mask is not None:
         joints = pin_pelvis(joints, traj, traj_mask)
     targets, targeted = path_targets(joints, features, world_path, world_path_mask, body_path, body_path_mask)
     if targeted.any():
-        joints = rigid_joints(reach_paths(joints, skeleton, targets, targeted), skeleton, shapes, seen)
+        free = None if traj_mask is None else ~np.asarray(traj_mask, bool)
+        for _ in range(REACH_ROUNDS):  # a branch joint (a collar) bent alone is not rigid: fit, bend again
+            joints = rigid_joints(reach_paths(joints, skeleton, targets, targeted, free), skeleton, shapes, seen)
+            if np.linalg.norm(joints[targeted] - targets[targeted], axis=-1).max() < REACH_TOLERANCE_M:
+                break
         if traj is not None and traj_mask is not None:
             joints = pin_pelvis(joints, traj, traj_mask)
     if opts.foot_cleanup and skeleton.name == "humanml3d":
@@ -304,4 +339,4 @@ def finish_motion(
     return features_for_joints(joints, features, skeleton), joints
 
 
-__all__ = ["LEG_JOINTS", "FinishOptions", "features_for_joints", "finish_motion", "pin_pelvis", "rest_offsets", "rigid_joints", "snap_keyframes", "spread"]
+__all__ = ["LEG_JOINTS", "FinishOptions", "face_headings", "features_for_joints", "finish_motion", "pin_pelvis", "rest_offsets", "rigid_joints", "snap_keyframes", "spread"]

@@ -38,6 +38,7 @@ def build_spec(
     trajectory and ``SRC@FRAME`` keyframes; ``JOINT:FILE`` joint paths (world frame) and body
     paths (body frame) are added to either."""
     from ikmo.joint_paths import add_paths, load_joint_path
+    from ikmo.spec import MAX_FRAMES
 
     for arg in (*joint_paths, *body_paths):
         load_joint_path(arg)  # a bad path file fails before any planning
@@ -56,7 +57,11 @@ def build_spec(
     from ikmo.agents.planner import PlanInputs, plan
 
     inputs = PlanInputs(keyframes=[parse_keyframe_arg(k) for k in keyframes])
-    return add_paths(plan(text, inputs, trajectory=trajectory, length=length), list(joint_paths), list(body_paths))
+    planned = plan(text, inputs, trajectory=trajectory, length=length)
+    latest = max((max(load_joint_path(a).frames) + 1 for a in (*joint_paths, *body_paths)), default=0)
+    if length is None and planned.length < latest <= MAX_FRAMES:  # a motion that ends with its path still reaches its joint paths
+        planned = plan(text, inputs, trajectory=trajectory, length=latest)
+    return add_paths(planned, list(joint_paths), list(body_paths))
 
 
 def parse_texts(items: Sequence[str]) -> tuple[str | None, list[dict]]:
@@ -87,6 +92,31 @@ def with_texts(spec: MotionSpec, segments: list[dict]) -> MotionSpec:
     if not segments:
         return spec
     return MotionSpec.from_data({**spec.model_dump(mode="json"), "texts": segments}, where="the spec with timed --text")
+
+
+def parse_facing(items: Sequence[str]) -> list[dict]:
+    """``--facing`` values ``"DEG@FRAME"`` → the spec's facing entries (heading in degrees)."""
+    from ikmo.errors import SpecError
+
+    out = []
+    for item in items:
+        deg, sep, frame = str(item).partition("@")
+        try:
+            if not sep:
+                raise ValueError
+            out.append({"heading": float(deg), "frame": int(frame)})
+        except ValueError:
+            raise SpecError(f"--facing {item!r}: expected DEGREES@FRAME, e.g. 90@60 (0 faces +Z, where the motion starts facing; "
+                            "90 its left)") from None
+    return out
+
+
+def with_facing(spec: MotionSpec, facing: list[dict]) -> MotionSpec:
+    """``spec`` with ``facing`` headings added (validated again)."""
+    if not facing:
+        return spec
+    data = spec.model_dump(mode="json")
+    return MotionSpec.from_data({**data, "facing": data.get("facing", []) + facing}, where="the spec with --facing")
 
 
 @dataclass

@@ -18,6 +18,7 @@ def generate(
     keyframe: list[str] = typer.Option([], "--keyframe", "-k", help="POSE_OR_IMAGE@FRAME (image, .npy/.json pose, or pose:NAME); repeatable."),
     joint_path: list[str] = typer.Option([], "--joint-path", help="JOINT:FILE world-frame targets of any joint (rows x,y,z per frame from 0, or frame,x,y,z; .npy/.json/.csv); repeatable."),
     body_path: list[str] = typer.Option([], "--body-path", help="JOINT:FILE targets relative to the pelvis and its heading (x left, y up, z forward); repeatable."),
+    facing: list[str] = typer.Option([], "--facing", help="DEGREES@FRAME the body faces at a frame (0: +Z, where it starts facing; 90: its left); repeatable."),
     spec: Path = typer.Option(None, "--spec", help="A MotionSpec JSON file (from `ikmo plan`)."),
     length: int = typer.Option(None, "--length", help="Frames at 20 fps, up to 1200 (default: from the path, else 196); beyond 196 in overlapping windows."),
     out: Path = typer.Option(Path("motion.npz"), "--out", "-o", help="Output .npz (numbered when --num-samples > 1)."),
@@ -48,8 +49,10 @@ def generate(
         build_spec,
         load_pipeline,
         options_from_flags,
+        parse_facing,
         parse_texts,
         set_threads,
+        with_facing,
         with_texts,
         write_outputs,
     )
@@ -64,7 +67,7 @@ def generate(
         motion_spec = build_spec(
             prompt, spec_path=spec, trajectory=trajectory, keyframes=keyframe, length=length, joint_paths=joint_path, body_paths=body_path
         )
-        motion_spec = with_texts(motion_spec, segments)
+        motion_spec = with_facing(with_texts(motion_spec, segments), parse_facing(facing))
         if not quiet:
             for w in motion_spec.warnings():
                 console.print(f"[yellow]note:[/] {w}")

@@ -65,7 +65,8 @@ def window_controls(full: Controls, a: int, b: int, place: Placement, held: np.n
     ``JOIN_STEP``-th frame back from the last, as keyframe poses."""
     cut = full.select([0])
     arrays = {k: (None if v is None else v[0, a:b].clone()) for k, v in zip(
-        ("traj", "traj_mask", "poses", "pose_mask", "joint_mask", "world_path", "world_path_mask", "body_path", "body_path_mask"),
+        ("traj", "traj_mask", "poses", "pose_mask", "joint_mask", "world_path", "world_path_mask", "body_path", "body_path_mask",
+         "facing", "facing_mask"),
         cut._arrays(), strict=True)}  # fmt: skip
 
     def to_model(x: torch.Tensor) -> torch.Tensor:
@@ -75,6 +76,8 @@ def window_controls(full: Controls, a: int, b: int, place: Placement, held: np.n
     arrays["poses"] = to_model(arrays["poses"])
     if arrays["world_path"] is not None:
         arrays["world_path"] = to_model(arrays["world_path"])
+    if arrays["facing"] is not None:  # the window's frame is turned by the placement's yaw
+        arrays["facing"] = arrays["facing"] - place.yaw
     if held is not None:
         h = len(held)
         arrays["traj"][:h] = torch.from_numpy(held[:, 0].astype(np.float32))

@@ -183,7 +183,7 @@ class IKMoPipeline:
         raw = (x * self.std + self.mean).cpu().numpy().astype(np.float32)
         raw_joints = kinematics.recover_joints(raw, skeleton=self.skeleton)
         features, joints = raw.copy(), raw_joints.copy()
-        names = ("traj", "traj_mask", "poses", "pose_mask", "joint_mask", *controls.path_arrays())
+        names = ("traj", "traj_mask", "poses", "pose_mask", "joint_mask", *controls.finish_arrays())
         arrays = {k: getattr(controls, k).cpu().numpy() for k in names}
         finish = FinishOptions(foot_cleanup=opts.foot_cleanup)
         for i, n in enumerate(lengths):

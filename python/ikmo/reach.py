@@ -7,6 +7,11 @@ each targeted joint's limb onto its target after the rigid fit: a short chain ab
 (up to three bones, never through the pelvis) is solved by FABRIK with its first joint held,
 the joints below move with their chain, and the corrections fade out over the frames around
 (:func:`ikmo.finish.spread`), as keyframes and pelvis corrections do.
+
+A target out of the limb's reach (a wrist target given with no trajectory, where the sampled
+body stands elsewhere) first moves the whole body towards it, on frames where the pelvis is
+free (no trajectory point): the smallest translation that brings the target within the chain's
+reach, faded out over the frames around like every other correction.
 """
 
 from __future__ import annotations
@@ -19,6 +24,11 @@ from ikmo.skeleton import Skeleton
 CHAIN_BONES = 3
 #: FABRIK sweeps per target; a reachable target is met to well under a millimetre.
 SWEEPS = 30
+#: A body shift leaves the target this far inside the chain's full reach (a straight limb).
+REACH_SLACK = 0.95
+#: Passes of the body shift (each moves by the mean of what a frame's targets still need, so
+#: one target's need is halved per pass while the other is met; conflicting ones settle between).
+SHIFT_PASSES = 8
 
 
 def chain_to(joint: int, parents: np.ndarray, bones: int = CHAIN_BONES) -> list[int]:
@@ -74,10 +84,36 @@ def body_to_world(body: np.ndarray, pelvis: np.ndarray, heading: np.ndarray) -> 
     return np.stack([world_x + pelvis[:, None, 0], body[..., 1] + pelvis[:, None, 1], world_z + pelvis[:, None, 2]], axis=-1)
 
 
-def reach_paths(joints: np.ndarray, skeleton: Skeleton, targets: np.ndarray, mask: np.ndarray) -> np.ndarray:
+def body_shift(joints: np.ndarray, parents: np.ndarray, targets: np.ndarray, mask: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """``[T, 3]`` per frame, the translation of the whole body that brings every target of
+    ``mask [T, J]`` within its chain's reach (no further than :data:`REACH_SLACK` of the
+    straight chain, no nearer than the chain folds; the mean of what each target needs), on the
+    ``free [T]`` frames; zero elsewhere, before spreading."""
+    shift = np.zeros((len(joints), 3))
+    for t in np.flatnonzero(mask.any(axis=1) & free):
+        needs = []
+        for joint in np.flatnonzero(mask[t]):
+            chain = chain_to(int(joint), parents)  # a hip or spine1 alone: no bone, only the shift moves it
+            bones = np.linalg.norm(np.diff(joints[t, chain], axis=0), axis=-1)
+            # The nearest a chain folds to: a thigh alone (hip → knee) is always its length away.
+            nearest = max(0.0, 2 * bones.max(initial=0.0) - bones.sum())
+            reach = max(REACH_SLACK * bones.sum(), nearest)
+            gap = targets[t, joint] - joints[t, chain[0]]
+            dist = max(float(np.linalg.norm(gap)), 1e-9)
+            wanted = reach if dist > reach else nearest if dist < nearest else dist
+            needs.append(gap * (1 - wanted / dist))
+        if needs:
+            shift[t] = np.mean(needs, axis=0)
+    return shift
+
+
+def reach_paths(joints: np.ndarray, skeleton: Skeleton, targets: np.ndarray, mask: np.ndarray,
+                pelvis_free: np.ndarray | None = None) -> np.ndarray:
     """``[T, J, 3]`` the motion with each joint of ``mask [T, J]`` at its world target
-    ``targets [T, J, 3]`` on its frames and the frames around following. Targets are solved
-    from the pelvis outwards, so a joint's target is met after the targets above it moved it."""
+    ``targets [T, J, 3]`` on its frames and the frames around following. Targets out of their
+    limb's reach first move the body (:func:`body_shift`) on the ``pelvis_free [T]`` frames
+    (default: every frame). Targets are then solved from the pelvis outwards, so a joint's
+    target is met after the targets above it moved it."""
     from ikmo.finish import spread
 
     out = np.array(joints, np.float64, copy=True)
@@ -85,20 +121,54 @@ def reach_paths(joints: np.ndarray, skeleton: Skeleton, targets: np.ndarray, mas
     if not mask.any():
         return out.astype(np.float32)
     parents = np.asarray(skeleton.parents)
+    free = np.ones(len(out), bool) if pelvis_free is None else np.asarray(pelvis_free, bool)
+    for _ in range(SHIFT_PASSES):
+        shift = body_shift(out, parents, targets, mask, free)
+        if not np.abs(shift).max() > 0:
+            break
+        out += spread(shift, mask.any(axis=1) | ~free)[:, None]
     depth = np.array([len(chain_to(j, parents, bones=len(parents))) for j in range(len(parents))])
     for joint in sorted(np.flatnonzero(mask.any(axis=0)), key=lambda j: depth[j]):
         chain = chain_to(int(joint), parents)
-        moved = chain[1:] + descendants(int(joint), parents)
         frames = np.flatnonzero(mask[:, joint])
-        delta = np.zeros((len(out), len(moved), 3))
+        delta = np.zeros_like(out)
         for t in frames:
             bent = fabrik(out[t, chain], np.asarray(targets[t, joint], np.float64))
-            shift = np.zeros((len(parents), 3))
-            shift[chain] = bent - out[t, chain]
-            for j in descendants(int(joint), parents):  # the joints below ride with their chain
-                shift[j] = shift[joint]
-            delta[t] = shift[moved]
+            delta[t] = bent_pose(out[t], parents, chain, bent) - out[t]
         marked = np.zeros(len(out), bool)
         marked[frames] = True
-        out[:, moved] += spread(delta, marked)
+        out += spread(delta, marked)
     return out.astype(np.float32)
+
+
+def turn(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``[3, 3]`` the smallest rotation taking the direction of ``u`` to that of ``v``."""
+    a, b = u / max(np.linalg.norm(u), 1e-12), v / max(np.linalg.norm(v), 1e-12)
+    axis, c = np.cross(a, b), float(np.dot(a, b))
+    if c < -1 + 1e-9:  # opposite: half a turn about any axis normal to a
+        n = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        n /= np.linalg.norm(n)
+        return 2 * np.outer(n, n) - np.eye(3)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + k + k @ k / (1 + c)
+
+
+def bent_pose(pose: np.ndarray, parents: np.ndarray, chain: list[int], bent: np.ndarray) -> np.ndarray:
+    """``[J, 3]`` ``pose`` with ``chain`` moved to ``bent``: the joints below the chain's last
+    joint ride with it, and every other branch leaving a chain joint (the neck and the other
+    collar leaving spine3) turns with the chain's bone out of that joint, so the posed body stays
+    one a rigid skeleton can reproduce."""
+    out = pose.copy()
+    out[chain] = bent
+    in_chain = set(chain)
+    for k, c in enumerate(chain):
+        for child in np.flatnonzero(parents == c):
+            if int(child) in in_chain:
+                continue
+            subtree = [int(child), *descendants(int(child), parents)]
+            if k + 1 < len(chain):
+                rot = turn(pose[chain[k + 1]] - pose[c], bent[k + 1] - bent[k])
+                out[subtree] = bent[k] + (pose[subtree] - pose[c]) @ rot.T
+            else:  # below the targeted joint: carried along
+                out[subtree] = pose[subtree] + (bent[k] - pose[c])
+    return out

@@ -64,6 +64,10 @@ MIN_PELVIS_HEIGHT, MAX_PELVIS_HEIGHT = 0.0, 2.5  # metres above the floor
 MAX_HEIGHT_MISMATCH = 0.15  # metres between a keyframe's pelvis and the trajectory at its frame
 START_TOLERANCE = 0.05  # metres: a frame-0 trajectory point further from the origin cannot be met
 BONE_TOLERANCE = 0.25  # relative deviation from the HumanML3D bone lengths still accepted
+#: The bones (by child joint) checked one by one, thighs, shins, upper arms and forearms, each
+#: within LIMB_TOLERANCE of HumanML3D's at the pose's own scale.
+LIMB_BONES = np.array([4, 5, 7, 8, 18, 19, 20, 21])
+LIMB_TOLERANCE = 0.5
 MAX_BODY_REACH = 1.3  # metres from the pelvis: a raised hand is ~1.0 m above it
 MAX_JOINT_SPEED = 14.0  # m/s of a joint in either frame (a thrown hand peaks near 12 m/s)
 
@@ -219,6 +223,25 @@ class SegmentTrajectory(BaseModel):
 Trajectory = Annotated[DenseTrajectory | GroundTrajectory | SegmentTrajectory, Field(discriminator="kind")]
 
 
+class Facing(BaseModel):
+    """Which way the body faces at a frame: its hips and shoulders, turned about the vertical."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    frame: int = Field(..., ge=0, description=f"frame index (0-based, {FPS:g} fps)")
+    heading: float = Field(
+        ..., description="degrees about the vertical, counter-clockwise seen from above: 0 faces +Z (where every motion "
+        "starts facing), 90 faces +X (the start's left), 180 faces back"
+    )
+
+    @field_validator("heading")
+    @classmethod
+    def _finite(cls, v: float) -> float:
+        if not np.isfinite(v):
+            raise ValueError("heading holds NaN or infinity; give degrees")
+        return float(v)
+
+
 class TextSegment(BaseModel):
     """What the person does over frames ``start..stop-1`` of a long motion."""
 
@@ -272,6 +295,7 @@ class MotionSpec(BaseModel):
         default_factory=list,
         description="targets relative to the pelvis and its heading (x left, y up, z forward; a wrist circling in front of the chest)",
     )
+    facing: list[Facing] = Field(default_factory=list, description="the body's heading at frames (a sidestep, walking backwards)")
     provenance: Provenance = Field(default_factory=Provenance)
 
     @field_validator("prompt")
@@ -373,7 +397,13 @@ class MotionSpec(BaseModel):
                 target[path.frames, path.index] = path.array()
                 mask[path.frames, path.index] = True
             extra[kind], extra[f"{kind}_mask"] = _as_tensor(target)[None], _as_tensor(mask)[None]
-        return replace(controls, **extra) if extra else controls  # replace validates the paths
+        if self.facing:
+            heading = np.zeros(T, np.float32)
+            mask = np.zeros(T, bool)
+            for f in self.facing:
+                heading[f.frame], mask[f.frame] = np.radians(f.heading), True
+            extra["facing"], extra["facing_mask"] = _as_tensor(heading)[None], _as_tensor(mask)[None]
+        return replace(controls, **extra) if extra else controls  # replace validates the paths and headings
 
 
 def _as_tensor(a: np.ndarray):  # torch is imported lazily
@@ -446,8 +476,12 @@ def _check(spec: MotionSpec) -> tuple[list[str], list[str]]:
                 "give poses in metres on the HumanML3D skeleton (ikmo plan rescales estimated poses)"
             )
             continue
-        dev = np.abs(lengths[1:] / target[1:] - 1)
-        if dev.max() > BONE_TOLERANCE:
+        # Rigs differ in the short bones (a Bandai take's shoulder bone is 40 % of HumanML3D's,
+        # its neck half) and people in their proportions (CMU's limbs are up to 34 % off the
+        # pose's own scale); a pose in another joint order puts limbs between unrelated joints.
+        dev = np.zeros(len(lengths) - 1)
+        dev[LIMB_BONES - 1] = np.abs(lengths[LIMB_BONES] / (target[LIMB_BONES] * ratio) - 1)
+        if dev.max() > LIMB_TOLERANCE:
             j = int(np.argmax(dev)) + 1
             errors.append(
                 f"{_label(i, kf)}: bone to {names[j]} is {lengths[j]:.3f} m, the skeleton's is {target[j]:.3f} m; "
@@ -487,6 +521,7 @@ def _check(spec: MotionSpec) -> tuple[list[str], list[str]]:
             )
 
     _check_paths(spec, errors, warnings)
+    _check_facing(spec, errors)
     last = 0
     for i, seg in enumerate(sorted(spec.texts, key=lambda g: g.start)):
         if seg.stop > T:
@@ -553,6 +588,17 @@ def _check(spec: MotionSpec) -> tuple[list[str], list[str]]:
                     if abs(diff) > 100:
                         warnings.append(f"{_label(i, kf)}: faces {abs(diff):.0f}° away from the direction of travel (walking backwards?)")
     return errors, warnings
+
+
+def _check_facing(spec: MotionSpec, errors: list[str]) -> None:
+    """Facing targets: frames inside the motion, one heading per frame."""
+    seen: set[int] = set()
+    for i, f in enumerate(spec.facing):
+        if f.frame >= spec.length:
+            errors.append(f"facing {i + 1}: frame {f.frame} is outside the motion, which has {spec.length} frames (0–{spec.length - 1})")
+        if f.frame in seen:
+            errors.append(f"facing {i + 1}: frame {f.frame} already has a heading; give each frame one")
+        seen.add(f.frame)
 
 
 def _check_paths(spec: MotionSpec, errors: list[str], warnings: list[str]) -> None:

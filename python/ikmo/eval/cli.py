@@ -249,6 +249,42 @@ def train_evaluator_cmd(
                   f"{res.val_r_precision_top3:.3f})")
 
 
+def cross_joint_cmd(
+    model: Path | None = typer.Option(None, "--model", help="Checkpoint folder (default: the shipped default model)."),
+    data: Path | None = typer.Option(None, "--data", help="HumanML3D-style folder (default: the data the model was trained on)."),
+    motions: int = typer.Option(32, "--motions", help="Test motions, stratified by source, one per take."),
+    setting: list[str] = typer.Option([], "--setting", help="pelvis, left_foot, right_foot, head, left_wrist, right_wrist or "
+                                      "random_pair; repeat for several (default: all seven)."),
+    steps: int = typer.Option(10, "--steps", help="Sampling steps."),
+    out: Path = typer.Option(Path("eval-results") / "cross-joint", "--out", "-o", help="Folder for cross_joint.json/md and the kept shards."),
+    evaluator: Path | None = typer.Option(None, "--evaluator", help="Evaluator folder (default: found by dataset)."),
+    seed: int = typer.Option(0, "--seed"),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+) -> None:
+    """OmniControl's cross-joint protocol: one joint (or a random pair) on a path from a real
+    test motion at five sparsity levels; Traj.err / Loc.err / Avg.err and realism with intervals.
+    Rerun the same command to resume."""
+    import json
+
+    from rich.console import Console
+
+    from ikmo.errors import IkmoError
+    from ikmo.eval.cross_joint import SETTINGS, CrossJointProtocol, evaluate_cross_joint, markdown
+    from ikmo.utils.atomic import write_text_atomic
+
+    console = Console()
+    try:
+        proto = CrossJointProtocol(motions=motions, settings=tuple(setting) or SETTINGS, steps=steps, seed=seed)
+        res = evaluate_cross_joint(model, data, proto, work_dir=out / "shards", progress=not quiet, evaluator_path=evaluator)
+        out.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(out / "cross_joint.json", json.dumps(res, indent=1, default=str))
+        write_text_atomic(out / "cross_joint.md", markdown(res))
+    except (IkmoError, ValueError) as e:
+        _fail(e)
+    console.print(markdown(res), markup=False, highlight=False)
+    console.print(f"[bold green]written[/] {out / 'cross_joint.md'}")
+
+
 def register(app: typer.Typer) -> None:
     from ikmo.train.cli import train_app
 
@@ -257,4 +293,5 @@ def register(app: typer.Typer) -> None:
     eval_app.callback()(eval_cmd)
     eval_app.command("margins")(margins_cmd)
     eval_app.command("compare")(compare_cmd)
+    eval_app.command("cross-joint")(cross_joint_cmd)
     app.add_typer(eval_app, name="eval")

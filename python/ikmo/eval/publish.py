@@ -1,8 +1,10 @@
 """Publish a default run: ``docs/results.md`` is the run's ``results.md`` (its plots copied to
 ``docs/results/``), and the README's results block is rewritten from the same
-``results.json``, so the front page and the report cannot disagree.
+``results.json``, so the front page and the report cannot disagree. ``--cross-joint DIR`` adds
+(or replaces) the cross-joint section from an ``ikmo eval cross-joint`` folder; without it the
+section already in ``docs/results.md`` is kept.
 
-    python -m ikmo.eval.publish RUN_FOLDER [--repo .]
+    python -m ikmo.eval.publish RUN_FOLDER [--repo .] [--cross-joint DIR]
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from ikmo.eval.tables import COLUMNS, load_results, metric
 from ikmo.utils.atomic import write_text_atomic
 
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
+CROSS_BEGIN, CROSS_END = "<!-- cross-joint:begin -->", "<!-- cross-joint:end -->"
 PLOTS = ("control_errors.png", "quality.png", "realism.png")
 README_ROWS = (("real", "real motions"), ("interpolation", "interpolation of the controls"),
                ("single-mechanism", "single mechanism (OmniControl-style)"), ("ours", "**ours**"),
@@ -55,10 +58,25 @@ def readme_block(res: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def publish(run: Path, repo: Path) -> tuple[Path, Path]:
+def cross_joint_block(folder: Path) -> str:
+    """The report's cross-joint section from an ``ikmo eval cross-joint`` folder."""
+    table = (Path(folder) / "cross_joint.md").read_text(encoding="utf-8").strip()
+    return f"{CROSS_BEGIN}\n## Cross-joint control\n\n{table}\n{CROSS_END}"
+
+
+def _block(text: str) -> str | None:
+    m = re.search(re.escape(CROSS_BEGIN) + ".*?" + re.escape(CROSS_END), text, flags=re.S)
+    return m.group(0) if m else None
+
+
+def publish(run: Path, repo: Path, cross_joint: Path | None = None) -> tuple[Path, Path]:
     res = load_results(run)
     source = Path(run) / "results.md"
     text = source.read_text(encoding="utf-8")
+    old = repo / "docs" / "results.md"
+    block = cross_joint_block(cross_joint) if cross_joint is not None else _block(old.read_text(encoding="utf-8")) if old.is_file() else None
+    if block is not None:
+        text = text.rstrip() + "\n\n" + block + "\n"
     images = repo / "docs" / "results"
     images.mkdir(parents=True, exist_ok=True)
     for name in PLOTS:
@@ -82,8 +100,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("run", type=Path, help="folder of a default `ikmo eval` run")
     ap.add_argument("--repo", type=Path, default=Path("."), help="the repository root")
+    ap.add_argument("--cross-joint", type=Path, default=None, help="an `ikmo eval cross-joint` folder to add")
     args = ap.parse_args()
-    for p in publish(args.run, args.repo):
+    for p in publish(args.run, args.repo, args.cross_joint):
         print(f"written {p}")
 
 

@@ -75,6 +75,27 @@ def check_model_fits_data(model_cfg, model_path: Path, data: Path, feature_dim: 
         )
 
 
+def open_model_and_data(model: str | os.PathLike[str] | None, data: str | os.PathLike[str] | None, seed: int,
+                        device: str = "cpu") -> tuple[Path, Pipelines, Path, Any]:
+    """The checkpoint (default: the shipped one), its pipelines, the test split it is judged on
+    (default: the data it was trained on) as a ``MotionDataset``; refused when they do not fit."""
+    from ikmo.data.dataset import MotionDataset
+    from ikmo.pipeline import default_checkpoint_path
+
+    model_path = Path(model) if model is not None else default_checkpoint_path()
+    if not (model_path / "config.json").is_file():
+        hint = " (the shipped default model is not installed; pass --model CKPT)" if model is None else ""
+        raise CheckpointError(f"{model_path}: no checkpoint there (missing config.json){hint}")
+    pipes = Pipelines(model_path, device)
+    data_path = Path(data) if data is not None else default_data_for(pipes.main.meta, model_path)
+    layout.check_folder(data_path, "test")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ds = MotionDataset(data_path, "test", seed=seed, warn=False)
+    check_model_fits_data(pipes.main.model_cfg, model_path, data_path, ds.skeleton.feature_dim, ds.skeleton.name)
+    return model_path, pipes, data_path, ds
+
+
 class Pipelines:
     """The checkpoint's pipelines, one per stored ControlNet variant, loaded on first use."""
 
@@ -516,26 +537,14 @@ def evaluate(
 ) -> dict[str, Any] | None:
     """Run the evaluation; returns the results on rank 0 (``None`` on the others). With
     ``work_dir`` finished shards are kept there and reused by a rerun of the same settings."""
-    from ikmo.data.dataset import MotionDataset
     from ikmo.eval.evaluator import find_evaluator
     from ikmo.eval.margins import load_margins, margin_values
     from ikmo.finish import features_for_joints
-    from ikmo.pipeline import default_checkpoint_path
 
     ranks = ranks or Ranks()
     t_start = time.time()
-    model_path = Path(model) if model is not None else default_checkpoint_path()
-    if not (model_path / "config.json").is_file():
-        hint = " (the shipped default model is not installed; pass --model CKPT)" if model is None else ""
-        raise CheckpointError(f"{model_path}: no checkpoint there (missing config.json){hint}")
-    pipes = Pipelines(model_path, device)
-    data_path = Path(data) if data is not None else default_data_for(pipes.main.meta, model_path)
-    layout.check_folder(data_path, "test")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        ds = MotionDataset(data_path, "test", seed=protocol.seed, warn=False)
+    model_path, pipes, data_path, ds = open_model_and_data(model, data, protocol.seed, device)
     skel = ds.skeleton
-    check_model_fits_data(pipes.main.model_cfg, model_path, data_path, skel.feature_dim, skel.name)
     fp = dataset_fingerprint(data_path)
     ev = evaluator or find_evaluator(data_path, evaluator_path, glove_dir=glove_dir)
     if ev.cfg.feature_dim != skel.feature_dim:
