@@ -28,7 +28,7 @@ def boundary_speed(joints: np.ndarray, frame: int, half: int = 2) -> float:
 @pytest.fixture(scope="module")
 def walk(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("walk") / "walk.npz"
-    res = CliRunner().invoke(app, ["generate", "--quiet", "--text", "a person walks forward", "--trajectory", "line:length=4", "-o", str(out)])
+    res = CliRunner().invoke(app, ["generate", "--quiet", "--text", "a person walks forward", "--trajectory", "line:length=4", "--length", "196", "-o", str(out)])
     assert res.exit_code == 0, res.output
     return out
 
@@ -118,3 +118,74 @@ def test_a_motion_of_another_skeleton_or_a_missing_file_is_refused(tmp_path: Pat
         res = CliRunner().invoke(app, ["edit", str(src), "-o", str(tmp_path / "out.npz"), "--span", "10:20", "--quiet"])
         assert res.exit_code == 2 and message in res.output.replace("\n", " "), res.output
         assert not (tmp_path / "out.npz").exists()
+
+
+@pytest.fixture(scope="module")
+def take(tmp_path_factory) -> Path:
+    """A 6 s, 30 fps walk in centimetres, Z up, mixed Euler orders, with a finger joint the
+    HumanML3D map does not use: a hierarchy that is not ours in every way an exporter varies."""
+    from scipy.spatial.transform import Rotation
+
+    from tests.fixtures_data import synth
+
+    root, local = synth.walk(6.0, 30)
+    n = len(root)
+    quats = np.concatenate([local.as_quat().reshape(n, 22, 4),
+                            Rotation.from_rotvec(np.stack([np.zeros(n), np.zeros(n), 0.4 * np.sin(np.arange(n) / 5)], -1))
+                            .as_quat()[:, None]], axis=1)  # fmt: skip
+    text = synth.bvh_text(root, Rotation.from_quat(quats.reshape(-1, 4)), 30, names=(*synth.NAMES, "LeftHandIndex1"),
+                          offsets=np.vstack([synth.REST, [0.08, 0.0, 0.0]]), parents=(*synth.PARENTS, 20), scale=100.0,
+                          up="z", orders=["ZXY", "XYZ", "YZX", "ZYX"] * 5 + ["ZXY"] * 3, position_channels=(3,))
+    return synth.write(tmp_path_factory.mktemp("take") / "take.bvh", text)
+
+
+def _take_positions(path: Path) -> np.ndarray:
+    from ikmo.edit_bvh import _clip_rotations, _forward, read_take
+
+    clip = read_take(path).clip
+    return _forward(clip, _clip_rotations(clip), clip.translations)[0]
+
+
+def test_a_bvh_edit_is_written_on_the_input_hierarchy_and_frame_rate(take: Path, tmp_path: Path) -> None:
+    from ikmo.data.converter import load_joints
+    from ikmo.edit import regenerated_frames
+    from ikmo.edit_bvh import changed_source_frames, read_take, write_edited_bvh
+    from ikmo.edit_cli import load_input
+    from ikmo.pipeline import GenerationOptions, IKMoPipeline
+
+    span = (40, 80)
+    motion = load_input(take)
+    edited = IKMoPipeline.from_pretrained().edit(motion, span=span, text="a person jumps", options=GenerationOptions(steps=20))
+    out = tmp_path / "edited.bvh"
+    regenerated = regenerated_frames(len(motion.joints), span)
+    info = write_edited_bvh(take, edited.joints, regenerated, out)
+    before, after = read_take(take), read_take(out)
+    assert after.header == before.header  # the hierarchy, frame count and frame time, as they were
+    assert info["source_fps"] == 30.0 and info["source_frames"] == before.clip.frames
+    changed = changed_source_frames(regenerated, 30.0, before.clip.frames)
+    assert changed.min() == 40 * 3 // 2 - 1 and changed.max() == 80 * 3 // 2 - 1  # 30 fps frames touching 40..79 at 20 fps
+    held = np.setdiff1d(np.arange(before.clip.frames), changed)
+    assert [after.frame_lines[f] for f in held] == [before.frame_lines[f] for f in held]
+    p0, p1 = _take_positions(take), _take_positions(out)
+    assert np.abs(p1[held] - p0[held]).max() * 0.01 <= 1e-3  # every joint of the file (cm), the finger too
+    # Inside the span the take now does what the edit does: its 22 joints, read back by the
+    # converter, are the edit's to centimetres, and the unmapped finger rides on its hand.
+    back = load_joints(out).joints
+    err = np.linalg.norm(back[span[0] : span[1]] - edited.joints[span[0] : span[1]], axis=-1)
+    assert err.mean() < 0.01 and err.max() < 0.04, (err.mean(), err.max())
+    assert np.linalg.norm(back[span[0] : span[1]] - motion.joints[span[0] : span[1]], axis=-1).max() > 0.05
+    def finger(p: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(p[changed, 22] - p[changed, 20], axis=-1)
+
+    assert np.allclose(finger(p1), finger(p0), rtol=1e-6)
+
+
+def test_the_cli_writes_a_bvh_edit_back_and_refuses_a_bvh_for_another_input(take: Path, walk: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out.bvh"
+    res = CliRunner().invoke(app, ["edit", str(take), "-o", str(out), "--span", "30:60", "--steps", "5", "--quiet"])
+    assert res.exit_code == 0, res.output
+    assert out.read_text().split("MOTION")[0] == take.read_text().split("MOTION")[0]
+    bad = tmp_path / "bad.bvh"
+    res = CliRunner().invoke(app, ["edit", str(walk), "-o", str(bad), "--span", "30:60", "--quiet"])
+    assert res.exit_code == 2 and "the input must be a .bvh" in res.output.replace("\n", " "), res.output
+    assert not bad.exists()

@@ -54,7 +54,7 @@ def circle_file(tmp_path_factory) -> np.ndarray:
 def wrist_motion(circle_file, tmp_path_factory) -> MotionFile:
     out = tmp_path_factory.mktemp("wrist") / "walk.npz"
     res = CliRunner().invoke(app, ["generate", "--quiet", "--text", "a person walks forward", "--trajectory", "line:length=3",
-                                   "--body-path", f"right_wrist:{circle_file}", "-o", str(out)])  # fmt: skip
+                                   "--length", "196", "--body-path", f"right_wrist:{circle_file}", "-o", str(out)])  # fmt: skip
     assert res.exit_code == 0, res.output
     return MotionFile.load(out)
 
@@ -84,7 +84,7 @@ def test_a_foot_target_per_step_is_met(pipe: IKMoPipeline) -> None:
     the free walk put it, as world-frame targets (stepping stones)."""
     from ikmo.generate import build_spec
 
-    base = build_spec("a person walks forward", trajectory="line:length=3")
+    base = build_spec("a person walks forward", trajectory="line:length=3", length=196)
     free = pipe.generate_spec(base)[0]
     feet = {"left_foot": NAMES.index("left_foot"), "right_foot": NAMES.index("right_foot")}
     steps = []

@@ -130,12 +130,39 @@ def span_spec(
     return MotionSpec.from_data(data, where="the edit")
 
 
-def fill_spec(joints: np.ndarray, every: int, prompt: str) -> MotionSpec:
-    """Every ``every``-th frame of ``joints [T, J, 3]`` (model frame) as a keyframe, its pelvis on the trajectory."""
-    frames = list(range(0, len(joints), every))
-    if frames[-1] != len(joints) - 1:
-        frames.append(len(joints) - 1)  # the last frame too, so nothing is extrapolated
+def fill_frames(frames: int, every: int) -> list[int]:
+    """The frames ``--fill every`` keeps: every ``every``-th, and the last (so nothing is extrapolated)."""
+    kept = list(range(0, frames, every))
+    if kept[-1] != frames - 1:
+        kept.append(frames - 1)
+    return kept
+
+
+def regenerated_frames(frames: int, span: tuple[int, int] | None = None, fill: int | None = None) -> np.ndarray:
+    """``[frames]`` which frames of the input an edit regenerates (the rest are held exactly)."""
+    out = np.zeros(frames, bool)
+    if span is not None:
+        out[span[0] : span[1]] = True
+    if fill is not None:
+        out[:] = True
+        out[fill_frames(frames, fill)] = False
+    return out
+
+
+def fill_spec(joints: np.ndarray, every: int, prompt: str, spline_path: bool = True) -> MotionSpec:
+    """Every ``every``-th frame of ``joints [T, J, 3]`` (model frame) as a keyframe, its pelvis on
+    the trajectory; with ``spline_path`` the pelvis also follows a shape-preserving cubic (PCHIP)
+    through the kept pelvis points on the frames between, every PATH_STEP-th (the kept frames say
+    where the body is; between them a walk's pelvis does not wander off a smooth path)."""
+    frames = fill_frames(len(joints), every)
     points = [joints[t, 0].tolist() if t in frames else None for t in range(len(joints))]
+    if spline_path and len(frames) >= 3:
+        from scipy.interpolate import PchipInterpolator
+
+        curve = PchipInterpolator(frames, joints[frames, 0], axis=0)
+        for t in range(len(joints)):
+            if points[t] is None and (t - frames[0]) % PATH_STEP == 0:
+                points[t] = curve(t).tolist()
     keyframes = [{"frame": t, "pose": joints[t].tolist(), "source": f"input frame {t}"} for t in frames]
     return MotionSpec.from_data({"prompt": prompt, "length": len(joints), "trajectory": {"kind": "dense", "points": points},
                                  "keyframes": keyframes, "provenance": {"planner": "edit", "notes": [f"fill every {every}"]}},
@@ -212,9 +239,8 @@ def edit_motion(
     world = place.to_world(generated.joints)
     parents = np.asarray(pipeline.skeleton.parents)
     if fill is not None:
-        keep = np.zeros(frames, bool)
-        keep[[kf.frame for kf in spec.keyframes]] = True
-        joints = np.where(keep[:, None, None], motion.joints, world).astype(np.float32)
+        regenerated = regenerated_frames(frames, fill=fill)
+        joints = np.where(regenerated[:, None, None], world, motion.joints).astype(np.float32)
     else:
         window = join(motion.joints[lo:hi], world, inner, parents)
         joints = np.array(motion.joints, np.float32, copy=True)

@@ -25,7 +25,7 @@ def load_input(path: Path) -> MotionFile:
 
 def edit(
     source: Path = typer.Argument(..., help="The motion to edit: an ikmo .npz, or a .bvh/.amc/.npy read by the converter."),
-    out: Path = typer.Option(..., "--out", "-o", help="Output .npz."),
+    out: Path = typer.Option(..., "--out", "-o", help="Output .npz, or for a .bvh input a .bvh on the input's own hierarchy and frame rate."),
     span: str = typer.Option(None, "--span", help="START:STOP frames to regenerate (20 fps); the rest is held."),
     fill: int = typer.Option(None, "--fill", help="Keep every Nth frame as a keyframe and regenerate the frames between."),
     text: str = typer.Option(None, "--text", "-t", help="What the person does in the span (default: the file's text)."),
@@ -51,6 +51,12 @@ def edit(
     try:
         if not source.is_file():
             raise SpecError(f"{source}: no such motion file")
+        as_bvh = out.suffix.lower() == ".bvh"
+        if as_bvh and source.suffix.lower() != ".bvh":
+            raise SpecError(f"-o {out}: a .bvh output is the input take edited on its own hierarchy, so the input must be a .bvh; "
+                            f"for {source.name} write -o OUT.npz --bvh OUT.bvh (the default rig)")
+        if as_bvh and (bvh or glb or png):
+            raise SpecError("-o OUT.bvh writes the edited take alone; for --bvh/--glb/--png exports write -o OUT.npz")
         motion = load_input(source)
         window = parse_span(span, len(motion.joints)) if span is not None else None
         keyframes = []
@@ -65,7 +71,14 @@ def edit(
                                      progress=not quiet, foot_plant=True, foot_cleanup=True)  # fmt: skip
         edited = edit_motion(pipeline, motion, span=window, fill=fill, text=text, keyframes=keyframes, keep_path=not free_path,
                              options=options, where=str(source))
-        written = write_outputs([edited], out, bvh=bvh, glb=glb, png=png)
+        if as_bvh:
+            from ikmo.edit import regenerated_frames
+            from ikmo.edit_bvh import write_edited_bvh
+
+            write_edited_bvh(source, edited.joints, regenerated_frames(len(motion.joints), window, fill), out)
+            written = [out]
+        else:
+            written = write_outputs([edited], out, bvh=bvh, glb=glb, png=png)
     except (IkmoError, ValueError, FileNotFoundError) as e:
         print_error(e)
         raise typer.Exit(2) from None

@@ -301,6 +301,10 @@ def make_prompt(text: str) -> str:
     return t[0].lower() + t[1:]
 
 
+#: The shortest motion a path alone sets (a 1 m line still gets a second to be walked in).
+MIN_PATH_FRAMES = 20
+
+
 def rule_based_draft(text: str, *, keyframes: Sequence[KeyframeRequest] = (), trajectory: str | None = None,
                      length: int | None = None, speed: float | None = None, ask: bool = False) -> PlanDraft:  # fmt: skip
     """The offline planner: a :class:`PlanDraft` from words (and an inline trajectory, if given)."""
@@ -325,6 +329,11 @@ def rule_based_draft(text: str, *, keyframes: Sequence[KeyframeRequest] = (), tr
         else:
             notes.append(f"'{ev.phrase}' at frame {ev.frame}: no library pose for it; it stays in the prompt only")
     prompt = parsed.prompt or ("a person moves through the given poses" if keyframes else "")
+    if not (length or parsed.length) and path is not None:
+        # No length given: the motion ends with its path (as long as its last keyframe needs).
+        natural = traj_mod.path_frames(segments, frames=MAX_FRAMES, speed=speed or parsed.speed)
+        latest = max((k.frame + 1 for k in draft_keyframes if k.frame is not None), default=0)
+        length = max(natural, latest, MIN_PATH_FRAMES) if natural is not None and latest <= MAX_FRAMES else None
     return PlanDraft(
         prompt=prompt or "a person stands",
         length=length or parsed.length or MAX_FRAMES,

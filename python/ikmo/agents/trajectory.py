@@ -348,6 +348,21 @@ def time_segments(
     return [float(s) for s in speeds], [float(d) for d in durations], notes  # type: ignore[arg-type]
 
 
+def path_frames(segments: Sequence[Segment], *, frames: int, fps: float = 20.0, speed: float | None = None) -> int | None:
+    """Frames a path takes at its own pace when it would end early in a ``frames``-frame
+    motion (a 3 m line walked at 1.2 m/s ends after 2.5 s of 9.8), so a motion whose length
+    nobody gave can end with it; ``None`` when the path fills the motion (an open hold, or
+    segments stretched to its length)."""
+    if any(isinstance(seg, Hold) and seg.duration is None for seg in segments):
+        return None
+    try:
+        _, durations, _ = time_segments(segments, frames=frames, fps=fps, speed=speed)
+    except SpecError:
+        return None  # it does not fit: the caller's length is reported by the planner as it was
+    used = round(sum(durations) * fps) + 1
+    return used if used < frames else None
+
+
 def render_path(
     segments: Sequence[Segment],
     *,
