@@ -9,7 +9,8 @@ scored on the frames that were not kept: the in-between error, global and pelvis
 (``ikmo.eval.realism.inbetween_errors``). The difference is paired per motion; its 95 %
 interval is a bootstrap over the motions, judged against the evaluation's margins file.
 
-    python -m benchmarks.fill_inbetween [--motions 32] [--steps 100] [--json out.json]
+    python -m benchmarks.fill_inbetween [--motions 32] [--steps 100] [--json out.json] [--publish docs/results.md]
+    python -m benchmarks.fill_inbetween --from-json out.json --publish docs/results.md   # without rerunning
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import argparse
 import json
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 
@@ -60,6 +62,25 @@ def bootstrap(diff: np.ndarray, resamples: int = 2000, seed: int = 0) -> tuple[f
     return float(lo), float(hi)
 
 
+LABELS = {"inbetween_error": "In-between error, global (m)", "inbetween_error_local": "In-between error, pelvis-relative (m)"}
+
+
+def fill_section(report: dict) -> str:
+    """The report's supplement: the fill row beside the interpolation row, with the paired interval."""
+    from ikmo.eval.publish import section
+
+    lines = [f"## In-betweening through `ikmo edit --fill {report['every']}`", "",
+             f"What a user receives keeping every {report['every']}th frame of a clip: {report['motions']} held-out test "
+             f"motions (stratified, one per take), {report['steps']} sampling steps, scored on the frames not kept; "
+             f"the interpolation row on the same kept frames. Difference paired per motion, 95 % bootstrap interval, "
+             f"judged against the margins file (`python -m benchmarks.fill_inbetween`, {report['seconds'] / 60:.0f} min).", "",
+             "| Metric | `--fill` | Interpolation | Difference | 95 % interval | Margin | Verdict |", "|---|---:|---:|---:|:---:|---:|---|"]
+    for k, m in report["metrics"].items():
+        lines.append(f"| {LABELS.get(k, k)} | {m['fill']:.4f} | {m['interpolation']:.4f} | {m['difference']:+.4f} | "
+                     f"[{m['lo']:+.4f}, {m['hi']:+.4f}] | {m['margin']:.4f} | {m['verdict']} |")
+    return section("fill", "\n".join(lines))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--motions", type=int, default=32)
@@ -67,7 +88,12 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=100, help="sampler steps (100: what `ikmo edit` uses)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", default=None, help="also write the numbers here")
+    ap.add_argument("--from-json", default=None, help="publish the numbers of an earlier run instead of running")
+    ap.add_argument("--publish", default=None, help="put the result into this report (docs/results.md) as its fill section")
     args = ap.parse_args()
+    if args.from_json:
+        publish(json.loads(Path(args.from_json).read_text()), args.publish)
+        return
     pipe = IKMoPipeline.from_pretrained()
     sample = test_windows(pipe, args.motions, args.seed)
     skel = pipe.skeleton
@@ -107,6 +133,17 @@ def main() -> None:
         from ikmo.utils.atomic import write_text_atomic
 
         write_text_atomic(args.json, json.dumps(report, indent=1))
+    publish(report, args.publish)
+
+
+def publish(report: dict, path: str | None) -> None:
+    if path is None:
+        return
+    from ikmo.eval.publish import with_section
+    from ikmo.utils.atomic import write_text_atomic
+
+    write_text_atomic(path, with_section(Path(path).read_text(encoding="utf-8"), "fill", fill_section(report)))
+    print(f"written {path}")
 
 
 if __name__ == "__main__":

@@ -189,3 +189,19 @@ def test_the_cli_writes_a_bvh_edit_back_and_refuses_a_bvh_for_another_input(take
     res = CliRunner().invoke(app, ["edit", str(walk), "-o", str(bad), "--span", "30:60", "--quiet"])
     assert res.exit_code == 2 and "the input must be a .bvh" in res.output.replace("\n", " "), res.output
     assert not bad.exists()
+
+
+def test_fill_puts_the_pelvis_on_a_smooth_path_through_the_kept_frames() -> None:
+    from ikmo.agents.geometry import neutral_pose
+    from ikmo.edit import fill_spec
+
+    t = np.arange(41)
+    joints = np.repeat(neutral_pose()[None], len(t), axis=0)
+    joints[:, :, 2] += 0.06 * t[:, None] + 0.2 * np.sin(t / 8.0)[:, None]  # walking forward, unevenly
+    spec = fill_spec(joints, 10, "a person walks")
+    points, mask, _ = spec.trajectory_arrays()
+    assert np.flatnonzero(mask).tolist() == [0, 5, 10, 15, 20, 25, 30, 35, 40]
+    assert np.allclose(points[[0, 10, 20, 30, 40]], joints[[0, 10, 20, 30, 40], 0], atol=1e-5)  # the kept frames exactly
+    z = points[mask, 2]
+    assert np.all(np.diff(z) > 0)  # between them, a monotone path (PCHIP does not overshoot)
+    assert [kf.frame for kf in spec.keyframes] == [0, 10, 20, 30, 40]

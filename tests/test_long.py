@@ -102,3 +102,32 @@ def test_the_seams_move_like_the_rest_of_the_motion(long_motion) -> None:
     seam_frames = np.concatenate([np.arange(s - 10, s + 10) for s in seams])
     rest = np.setdiff1d(np.arange(len(speed)), seam_frames)
     assert speed[seam_frames].max() <= 1.5 * speed[rest].max()
+
+
+def test_a_minute_of_walking_skates_no_more_than_real_walks(long_motion) -> None:
+    """Foot skating of the 60 s motion (196-frame pieces) against the real walking clips of the
+    test split, beyond the evaluation's margin (skipped without the prepared corpus)."""
+    import json
+    import warnings
+
+    from ikmo import kinematics
+    from ikmo.eval.margins import MARGINS_FILE
+    from ikmo.paths import cache_dir
+
+    data = cache_dir() / "data" / "open+bandai2"
+    if not (data / "test.txt").is_file():
+        pytest.skip(f"needs the prepared corpus at {data} (ikmo data prepare)")
+    from ikmo.data.dataset import MotionDataset
+    from ikmo.eval.runner import draw_sample
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ds = MotionDataset(data, "test", seed=0, warn=False)
+    walks = [i for i in range(len(ds)) if "walk" in ds.captions(i)[0].lower()]
+    real = draw_sample(ds, walks, seed=0)
+    real_skate = np.asarray(kinematics.skating_ratio(real.joints, np.asarray(real.lengths), skeleton="humanml3d")).mean()
+    pieces = np.stack([long_motion.joints[a : a + 196] for a in range(0, 1200 - 195, 196)])
+    ours = np.asarray(kinematics.skating_ratio(pieces, np.full(len(pieces), 196), skeleton="humanml3d")).mean()
+    margin = json.loads(MARGINS_FILE.read_text())["metrics"]["skating_ratio"]["margin"]
+    assert len(walks) > 50
+    assert ours <= real_skate + margin, (ours, real_skate, margin)

@@ -1,8 +1,8 @@
 """Publish a default run: ``docs/results.md`` is the run's ``results.md`` (its plots copied to
 ``docs/results/``), and the README's results block is rewritten from the same
-``results.json``, so the front page and the report cannot disagree. ``--cross-joint DIR`` adds
-(or replaces) the cross-joint section from an ``ikmo eval cross-joint`` folder; without it the
-section already in ``docs/results.md`` is kept.
+``results.json``, so the front page and the report cannot disagree. The supplements already in
+``docs/results.md`` (the cross-joint table, the ``--fill`` comparison) are kept;
+``--cross-joint DIR`` replaces the cross-joint one from an ``ikmo eval cross-joint`` folder.
 
     python -m ikmo.eval.publish RUN_FOLDER [--repo .] [--cross-joint DIR]
 """
@@ -20,7 +20,6 @@ from ikmo.eval.tables import COLUMNS, load_results, metric
 from ikmo.utils.atomic import write_text_atomic
 
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
-CROSS_BEGIN, CROSS_END = "<!-- cross-joint:begin -->", "<!-- cross-joint:end -->"
 PLOTS = ("control_errors.png", "quality.png", "realism.png")
 README_ROWS = (("real", "real motions"), ("interpolation", "interpolation of the controls"),
                ("single-mechanism", "single mechanism (OmniControl-style)"), ("ours", "**ours**"),
@@ -58,15 +57,27 @@ def readme_block(res: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def section(name: str, body: str) -> str:
+    """A supplement of the report (``<!-- name:begin --> … <!-- name:end -->``): kept by every
+    later publish of a default run until replaced."""
+    return f"<!-- {name}:begin -->\n{body.strip()}\n<!-- {name}:end -->"
+
+
+def sections(text: str) -> dict[str, str]:
+    """The supplements in a report, by name."""
+    return {m.group(1): m.group(0) for m in re.finditer(r"<!-- ([a-z-]+):begin -->.*?<!-- \1:end -->", text, flags=re.S)}
+
+
+def with_section(text: str, name: str, block: str) -> str:
+    """``text`` with its supplement ``name`` replaced by ``block`` (appended if it has none)."""
+    old = sections(text).get(name)
+    return text.replace(old, block) if old is not None else text.rstrip() + "\n\n" + block + "\n"
+
+
 def cross_joint_block(folder: Path) -> str:
     """The report's cross-joint section from an ``ikmo eval cross-joint`` folder."""
     table = (Path(folder) / "cross_joint.md").read_text(encoding="utf-8").strip()
-    return f"{CROSS_BEGIN}\n## Cross-joint control\n\n{table}\n{CROSS_END}"
-
-
-def _block(text: str) -> str | None:
-    m = re.search(re.escape(CROSS_BEGIN) + ".*?" + re.escape(CROSS_END), text, flags=re.S)
-    return m.group(0) if m else None
+    return section("cross-joint", f"## Cross-joint control\n\n{table}")
 
 
 def publish(run: Path, repo: Path, cross_joint: Path | None = None) -> tuple[Path, Path]:
@@ -74,9 +85,12 @@ def publish(run: Path, repo: Path, cross_joint: Path | None = None) -> tuple[Pat
     source = Path(run) / "results.md"
     text = source.read_text(encoding="utf-8")
     old = repo / "docs" / "results.md"
-    block = cross_joint_block(cross_joint) if cross_joint is not None else _block(old.read_text(encoding="utf-8")) if old.is_file() else None
-    if block is not None:
-        text = text.rstrip() + "\n\n" + block + "\n"
+    kept = sections(old.read_text(encoding="utf-8")) if old.is_file() else {}
+    if cross_joint is not None:
+        kept["cross-joint"] = cross_joint_block(cross_joint)
+    for name, block in kept.items():
+        if name != "results":
+            text = with_section(text, name, block)
     images = repo / "docs" / "results"
     images.mkdir(parents=True, exist_ok=True)
     for name in PLOTS:
