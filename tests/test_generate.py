@@ -148,3 +148,16 @@ def test_keyframes_join_a_spec_file(tiny_model, tmp_path) -> None:
     assert m.meta["spec"]["keyframes"][0]["source"] == "pose:arms-up"
     # Placed on the path like `ikmo plan` does: its pelvis on the trajectory point of frame 30.
     assert np.abs(np.asarray(m.meta["spec"]["keyframes"][0]["pose"][0])[[0, 2]] - m.traj[30, [0, 2]]).max() < 1e-4
+
+
+def test_quiet_generation_prints_nothing(tmp_path: Path) -> None:
+    """`-q` in a fresh process: no progress bar of ours or of the text encoder's loader."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "q.npz"
+    res = subprocess.run([sys.executable, "-m", "ikmo.cli", "generate", "-q", "--text", "a person walks", "--steps", "2",
+                          "--length", "40", "-o", str(out)], capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert res.stdout == "" and res.stderr == "", (res.stdout, res.stderr)
+    assert out.is_file()

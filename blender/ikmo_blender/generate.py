@@ -20,6 +20,7 @@ import shutil
 import subprocess
 import tempfile
 import threading
+import time
 import urllib.error
 import urllib.request
 from dataclasses import dataclass, field
@@ -397,8 +398,6 @@ class GenerateJob:
         self.state = "queued"
         with self._open("/jobs", self.request.body()) as r:
             job = json.loads(r.read())
-        import time
-
         while True:
             with self._open(job["status"]) as r:
                 status = json.loads(r.read())

@@ -14,6 +14,7 @@ where the new text's frames begin.
 
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
@@ -119,8 +120,6 @@ def generate_long(pipeline: IKMoPipeline, spec: MotionSpec, *, seed: int, option
 
 def long_motion_file(pipeline: IKMoPipeline, spec: MotionSpec, *, seed: int, options: GenerationOptions) -> MotionFile:
     """The motion file of a long spec (see :func:`generate_long`)."""
-    import time
-
     from ikmo import kinematics
     from ikmo.motion_file import MotionFile
 
