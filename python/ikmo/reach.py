@@ -11,13 +11,16 @@ the joints below move with their chain, and the corrections fade out over the fr
 A target out of the limb's reach (a wrist target given with no trajectory, where the sampled
 body stands elsewhere) first moves the whole body towards it, on frames where the pelvis is
 free (no trajectory point): the smallest translation that brings the target within the chain's
-reach, faded out over the frames around like every other correction.
+reach, faded out over the frames around like every other correction. Where a chain bends the
+spine, the branches leaving it (the neck, the other collar) turn with it, so the rigid skeleton
+fitted afterwards reproduces the bend instead of undoing it.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ikmo.export.rig import swing
 from ikmo.skeleton import Skeleton
 
 #: Bones in a chain FABRIK bends (wrist: collar → shoulder → elbow → wrist).
@@ -141,18 +144,6 @@ def reach_paths(joints: np.ndarray, skeleton: Skeleton, targets: np.ndarray, mas
     return out.astype(np.float32)
 
 
-def turn(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``[3, 3]`` the smallest rotation taking the direction of ``u`` to that of ``v``."""
-    a, b = u / max(np.linalg.norm(u), 1e-12), v / max(np.linalg.norm(v), 1e-12)
-    axis, c = np.cross(a, b), float(np.dot(a, b))
-    if c < -1 + 1e-9:  # opposite: half a turn about any axis normal to a
-        n = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-        n /= np.linalg.norm(n)
-        return 2 * np.outer(n, n) - np.eye(3)
-    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + k + k @ k / (1 + c)
-
-
 def bent_pose(pose: np.ndarray, parents: np.ndarray, chain: list[int], bent: np.ndarray) -> np.ndarray:
     """``[J, 3]`` ``pose`` with ``chain`` moved to ``bent``: the joints below the chain's last
     joint ride with it, and every other branch leaving a chain joint (the neck and the other
@@ -167,7 +158,7 @@ def bent_pose(pose: np.ndarray, parents: np.ndarray, chain: list[int], bent: np.
                 continue
             subtree = [int(child), *descendants(int(child), parents)]
             if k + 1 < len(chain):
-                rot = turn(pose[chain[k + 1]] - pose[c], bent[k + 1] - bent[k])
+                rot = swing(pose[chain[k + 1]] - pose[c], bent[k + 1] - bent[k])
                 out[subtree] = bent[k] + (pose[subtree] - pose[c]) @ rot.T
             else:  # below the targeted joint: carried along
                 out[subtree] = pose[subtree] + (bent[k] - pose[c])
