@@ -205,3 +205,31 @@ def test_fill_puts_the_pelvis_on_a_smooth_path_through_the_kept_frames() -> None
     z = points[mask, 2]
     assert np.all(np.diff(z) > 0)  # between them, a monotone path (PCHIP does not overshoot)
     assert [kf.frame for kf in spec.keyframes] == [0, 10, 20, 30, 40]
+
+
+def test_a_bvh_write_back_keeps_the_files_bytes_and_curves(take: Path, tmp_path: Path) -> None:
+    """No model: the take's own joints written back over a span. A CRLF file stays CRLF, the
+    header's bytes are the input's, and no angle curve jumps where the span begins."""
+    import numpy as np
+
+    from ikmo.data.converter import load_joints
+    from ikmo.edit import regenerated_frames
+    from ikmo.edit_bvh import nearest_euler, read_take, write_edited_bvh
+
+    crlf = tmp_path / "crlf.bvh"
+    crlf.write_bytes(take.read_bytes().replace(b"\n", b"\r\n"))
+    joints = load_joints(crlf).joints
+    out = tmp_path / "out.bvh"
+    write_edited_bvh(crlf, joints, regenerated_frames(len(joints), (30, 60)), out)
+    raw_in, raw_out = crlf.read_bytes(), out.read_bytes()
+    assert raw_out.split(b"MOTION")[0] == raw_in.split(b"MOTION")[0] and b"\r\n" in raw_out and b"\n\n" not in raw_out
+    before, after = read_take(crlf), read_take(out)
+    # The take's own motion written back: each joint's local rotation within a few degrees (the
+    # 20 fps joints are interpolated to 30 fps), and no curve steps further than the input's do.
+    dot = np.abs((before.clip.rotations * after.clip.rotations).sum(-1)).clip(0, 1)
+    assert np.degrees(2 * np.arccos(dot)).max() < 8.0
+    assert np.abs(np.diff(after.values, axis=0)).max() <= 2 * np.abs(np.diff(before.values, axis=0)).max()
+    from scipy.spatial.transform import Rotation
+
+    r = Rotation.from_euler("ZYX", [[0.0, 120.0, 0.0]], degrees=True)  # scipy says (180, 60, 180)
+    assert np.allclose(nearest_euler(r, "ZYX", np.array([[1.0, 118.0, -1.0]])), [[0.0, 120.0, 0.0]], atol=1e-6)

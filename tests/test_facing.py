@@ -69,3 +69,39 @@ def test_bad_facing_is_refused_and_nothing_is_written(tmp_path, facing, message)
     assert res.exit_code == 2, res.output
     assert message in res.output.replace("\n", " "), res.output
     assert not out.exists()
+
+
+def _standing(frames: int, sway_deg: float = 1.0) -> np.ndarray:
+    """A standing pose repeated, its heading swaying by ±``sway_deg`` about 0."""
+    from ikmo.agents.geometry import neutral_pose, rot_y
+
+    pose = neutral_pose().astype(np.float64)
+    yaw = np.radians(sway_deg) * np.sin(np.arange(frames))
+    return np.stack([(pose - pose[0]) @ rot_y(a).T + pose[0] for a in yaw])
+
+
+def test_facing_back_turns_the_body_round_between_sparse_targets() -> None:
+    """180° targets every 20 frames: each target's miss is ±180° give or take the sway, and the
+    frames between must face back too, not average +179° and −179° to 0."""
+    from ikmo.finish import face_headings
+
+    joints = _standing(101)
+    mask = np.zeros(101, bool)
+    mask[::20] = True
+    out = face_headings(joints, np.full(101, np.pi), mask, HUMANML3D)
+    assert np.abs(wrapped(heading_deg(out)[mask] - 180.0)).max() <= 0.5
+    assert np.abs(wrapped(heading_deg(out)[10:91] - 180.0)).max() <= 10.0
+
+
+def test_a_keyframe_near_a_facing_target_keeps_its_pose() -> None:
+    from ikmo.finish import face_headings
+
+    joints = _standing(60, 0.0)
+    mask = np.zeros(60, bool)
+    mask[30] = True
+    keys = np.zeros(60, bool)
+    keys[35] = True
+    out = face_headings(joints, np.full(60, np.pi / 2), mask, HUMANML3D, keys)
+    assert abs(wrapped(heading_deg(out)[30] - 90.0)) <= 0.5
+    assert np.abs(out[35] - joints[35]).max() < 1e-6  # not turned
+    assert abs(wrapped(heading_deg(out)[32])) > 30.0  # while the frames beside the target are

@@ -225,3 +225,22 @@ def test_a_path_alone_is_followed(pipe: IKMoPipeline) -> None:
     gen = pipe.generate([spec.prompt], [spec.length], spec.to_controls(), GenerationOptions(steps=20))
     raw = kinematics.body_positions(torch.from_numpy(gen.raw_features))[0, frames, WRIST].numpy()
     assert np.linalg.norm(raw - rows[:, 1:], axis=-1).max() <= 0.02
+
+
+def test_a_far_foot_target_moves_the_body_forward_not_into_the_floor() -> None:
+    """A foot target 2 m ahead on the floor, no trajectory: the body is carried to it, the
+    pelvis at its height and the other foot above the floor."""
+    from ikmo.agents.geometry import neutral_pose
+    from ikmo.reach import reach_paths
+
+    pose = neutral_pose().astype(np.float64)
+    joints = np.repeat(pose[None], 40, axis=0)
+    foot = NAMES.index("left_foot")
+    targets = np.zeros_like(joints)
+    mask = np.zeros((40, 22), bool)
+    targets[20, foot] = pose[foot] + [0.0, 0.0, 2.0]
+    mask[20, foot] = True
+    out = reach_paths(joints, HUMANML3D, targets, mask)
+    assert np.linalg.norm(out[20, foot] - targets[20, foot]) < 0.005
+    assert abs(out[20, 0, 1] - pose[0, 1]) < 0.01  # the pelvis neither sinks nor rises
+    assert out[20, NAMES.index("right_foot"), 1] > -0.01

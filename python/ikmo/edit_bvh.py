@@ -12,7 +12,8 @@ take (20 fps, metres, Y up); this module puts the result back into the take itse
   rotation for a single child; a leaf keeps its local rotation), bones the map does not use
   ride along with their parents, and the root's position channels put the pelvis where the
   edit has it;
-* the header (hierarchy, ``Frames``, ``Frame Time``) is the input's, byte for byte.
+* the header (hierarchy, ``Frames``, ``Frame Time``) is the input's, byte for byte (its line
+  endings and encoding kept).
 
 Angles are written in each joint's own channel order, each the value nearest the input's at
 that frame (no 360° jumps in the curves).
@@ -21,7 +22,7 @@ that frame (no 360° jumps in the curves).
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +33,7 @@ from ikmo.data.mocap import MocapClip
 from ikmo.errors import DataError
 from ikmo.export.rig import kabsch, swing
 from ikmo.skeleton import HUMANML3D
-from ikmo.utils.atomic import write_text_atomic
+from ikmo.utils.atomic import write_bytes_atomic
 
 _ROTATION_AXES = {"xrotation": "X", "yrotation": "Y", "zrotation": "Z"}
 _POSITION_AXES = {"xposition": 0, "yposition": 1, "zposition": 2}
@@ -49,12 +50,15 @@ class BvhTake:
     values: np.ndarray
     channels: list[tuple[str, ...]]
     clip: MocapClip
+    newline: str = "\n"  # the file's own line ending
 
 
 def read_take(path: str | Path) -> BvhTake:
     """Parse ``path`` keeping its text (the edit writes unchanged frames back verbatim)."""
     src = Path(path)
-    text = src.read_bytes().decode("utf-8", errors="replace")
+    raw = src.read_bytes()
+    text = raw.decode("utf-8", errors="surrogateescape")  # any bytes come back as they were
+    newline = "\r\n" if b"\r\n" in raw else "\n"
     lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
     tokens = bvh_format._Tokens(lines, src)
     joints = bvh_format._parse_hierarchy(tokens)
@@ -64,7 +68,7 @@ def read_take(path: str | Path) -> BvhTake:
     values = bvh_format._parse_frames(lines, i, int(n_frames), n_channels, src)
     body = [ln for ln in lines[i:] if ln.strip()]
     clip = bvh_format.parse_bvh(text, src)
-    return BvhTake(src, lines[:i], body, values, [tuple(c.lower() for c in j.channels) for j in joints], clip)
+    return BvhTake(src, lines[:i], body, values, [tuple(c.lower() for c in j.channels) for j in joints], clip, newline)
 
 
 def _clip_rotations(clip: MocapClip) -> list[Rotation]:
@@ -156,16 +160,29 @@ def _channel_values(take: BvhTake, local: list[Rotation], translations: dict[int
         rot_cols = [col + k for k, c in enumerate(chans) if c in _ROTATION_AXES]
         if rot_cols:
             order = "".join(_ROTATION_AXES[c] for c in chans if c in _ROTATION_AXES)
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", UserWarning)  # gimbal lock: exact, only not unique
-                angles = local[j].as_euler(order, degrees=True).reshape(len(frames), -1)
-            before = out[:, rot_cols]
-            out[:, rot_cols] = angles + 360.0 * np.round((before - angles) / 360.0)  # nearest the input's
+            if len(order) != 3 or len(set(order)) != 3:
+                raise DataError(f"{take.path}: joint {take.clip.names[j]!r} rotates by {order} channels; an edit can be "
+                                "written back only on joints with three distinct rotation axes")
+            out[:, rot_cols] = nearest_euler(local[j], order, out[:, rot_cols])
         for k, c in enumerate(chans):
             if c in _POSITION_AXES and j in translations:
                 out[:, col + k] = translations[j][:, _POSITION_AXES[c]]
         col += len(chans)
     return out
+
+
+def nearest_euler(rotation: Rotation, order: str, before: np.ndarray) -> np.ndarray:
+    """``[F, 3]`` intrinsic ``order`` angles (degrees) of ``rotation``, each frame the one of the
+    two equivalent triples, ``(a, b, c)`` and ``(a + 180, 180 − b, c + 180)``, and of their 360°
+    turns, nearest the input's angles ``before`` there, so a curve does not jump where the edit
+    begins."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # gimbal lock: exact, only not unique
+        a = rotation.as_euler(order, degrees=True).reshape(len(before), 3)
+    b = np.stack([a[:, 0] + 180.0, 180.0 - a[:, 1], a[:, 2] + 180.0], axis=-1)
+    picks = [x + 360.0 * np.round((before - x) / 360.0) for x in (a, b)]
+    far = [np.abs(p - before).sum(axis=1) for p in picks]
+    return np.where((far[1] < far[0])[:, None], picks[1], picks[0])
 
 
 def _format(values: np.ndarray) -> str:
@@ -188,7 +205,7 @@ def write_edited_bvh(source: str | Path, edited_joints: np.ndarray, regenerated:
     clip = take.clip
     if abs(converted.source_fps - clip.fps) > 1e-6:
         clip = clip.with_fps(converted.source_fps)
-        take = BvhTake(take.path, take.header, take.frame_lines, take.values, take.channels, clip)
+        take = replace(take, clip=clip)
     _, blends = choose_map(clip.names, take.path)
     edited = np.asarray(edited_joints, np.float64)
     expected = len(converted.joints)
@@ -206,5 +223,6 @@ def write_edited_bvh(source: str | Path, edited_joints: np.ndarray, regenerated:
     lines = list(take.frame_lines)
     for k, f in enumerate(frames):
         lines[f] = _format(values[k])
-    write_text_atomic(Path(out), "\n".join([*take.header, *lines]) + "\n")
+    text = take.newline.join([*take.header, *lines]) + take.newline
+    write_bytes_atomic(Path(out), text.encode("utf-8", errors="surrogateescape"))
     return {"frames_rewritten": len(frames), "source_fps": clip.fps, "source_frames": clip.frames}

@@ -197,11 +197,27 @@ def pin_pelvis(joints: np.ndarray, traj: np.ndarray, traj_mask: np.ndarray, sigm
     return (np.asarray(joints, np.float64) + spread(miss, traj_mask, sigma)[:, None]).astype(np.float32)
 
 
-def face_headings(joints: np.ndarray, facing: np.ndarray, facing_mask: np.ndarray, skeleton: Skeleton) -> np.ndarray:
+def interpolate_turn(values: np.ndarray, marked: np.ndarray, sigma: float = PIN_SIGMA_FRAMES) -> np.ndarray:
+    """``[T]`` ``values`` given on the ``marked [T]`` frames, linear between consecutive marked
+    frames (two facing targets 20 frames apart both want the body turned: no fading between
+    them) and fading out by a Gaussian of the distance beyond the first and the last."""
+    frames = np.flatnonzero(marked)
+    t = np.arange(len(values), dtype=np.float64)
+    out = np.interp(t, frames, values[frames])
+    before, after = t < frames[0], t > frames[-1]
+    out[before] *= np.exp(-((frames[0] - t[before]) ** 2) / (2 * sigma**2))
+    out[after] *= np.exp(-((t[after] - frames[-1]) ** 2) / (2 * sigma**2))
+    return out
+
+
+def face_headings(joints: np.ndarray, facing: np.ndarray, facing_mask: np.ndarray, skeleton: Skeleton,
+                  keyframes: np.ndarray | None = None) -> np.ndarray:
     """``[T, J, 3]`` the motion turned about each frame's pelvis (the vertical through it) so
     the body faces ``facing [T]`` (radians; 0 faces +Z, HumanML3D's hips-and-shoulders facing)
-    on the ``facing_mask [T]`` frames, the turn fading out over the frames around
-    (:func:`spread`, on the wrapped heading error). The pelvis stays where it is."""
+    on the ``facing_mask [T]`` frames, the turn linear between them and fading out beyond
+    (:func:`interpolate_turn`, on the heading error unwrapped along the frames); ``keyframes [T]`` frames
+    (not facing frames themselves) are not turned, so a keyframe pose stays met. The pelvis
+    stays where it is."""
     from ikmo.agents.geometry import facing_yaw, rot_y
 
     mask = np.asarray(facing_mask, bool)
@@ -209,9 +225,14 @@ def face_headings(joints: np.ndarray, facing: np.ndarray, facing_mask: np.ndarra
     if not mask.any():
         return out.astype(np.float32)
     miss = np.zeros((len(out), 1))
-    for t in np.flatnonzero(mask):
+    frames = np.flatnonzero(mask)
+    for t in frames:
         miss[t, 0] = math.remainder(float(facing[t]) - facing_yaw(out[t], skeleton), 2 * math.pi)
-    turn = spread(miss, mask)[:, 0]
+    # Unwrapped in frame order: facing back (±180°), neighbouring misses of +179° and −179° are
+    # the same turn, not two that cancel between them.
+    miss[frames, 0] = np.unwrap(miss[frames, 0])
+    held = mask if keyframes is None else mask | np.asarray(keyframes, bool)  # keyframes keep their pose: no turn
+    turn = interpolate_turn(miss[:, 0], held)
     for t in np.flatnonzero(np.abs(turn) > 1e-9):
         out[t] = (out[t] - out[t, 0]) @ rot_y(turn[t]).T + out[t, 0]
     return out.astype(np.float32)
@@ -318,7 +339,7 @@ def finish_motion(
         joints = snap_keyframes(joints, skeleton, poses, keyframes, joint_mask, traj, traj_mask)
         joints = rigid_joints(joints, skeleton, shapes, seen)  # the bent chest and pelvis made rigid again
     if facing is not None and facing_mask is not None:
-        joints = face_headings(joints, facing, facing_mask, skeleton)
+        joints = face_headings(joints, facing, facing_mask, skeleton, keyframes)
     if traj is not None and traj_mask is not None:
         joints = pin_pelvis(joints, traj, traj_mask)
     targets, targeted = path_targets(joints, features, world_path, world_path_mask, body_path, body_path_mask)

@@ -90,8 +90,9 @@ def body_to_world(body: np.ndarray, pelvis: np.ndarray, heading: np.ndarray) -> 
 def body_shift(joints: np.ndarray, parents: np.ndarray, targets: np.ndarray, mask: np.ndarray, free: np.ndarray) -> np.ndarray:
     """``[T, 3]`` per frame, the translation of the whole body that brings every target of
     ``mask [T, J]`` within its chain's reach (no further than :data:`REACH_SLACK` of the
-    straight chain, no nearer than the chain folds; the mean of what each target needs), on the
-    ``free [T]`` frames; zero elsewhere, before spreading."""
+    straight chain, no nearer than the chain folds; horizontally first,
+    :func:`horizontal_first`; the mean of what each target needs), on the ``free [T]`` frames;
+    zero elsewhere, before spreading."""
     shift = np.zeros((len(joints), 3))
     for t in np.flatnonzero(mask.any(axis=1) & free):
         needs = []
@@ -103,11 +104,27 @@ def body_shift(joints: np.ndarray, parents: np.ndarray, targets: np.ndarray, mas
             reach = max(REACH_SLACK * bones.sum(), nearest)
             gap = targets[t, joint] - joints[t, chain[0]]
             dist = max(float(np.linalg.norm(gap)), 1e-9)
-            wanted = reach if dist > reach else nearest if dist < nearest else dist
-            needs.append(gap * (1 - wanted / dist))
+            if dist < nearest:  # too near for a chain that cannot fold that far: step away
+                needs.append(gap * (1 - nearest / dist))
+            else:
+                needs.append(horizontal_first(gap, reach))
         if needs:
             shift[t] = np.mean(needs, axis=0)
     return shift
+
+
+def horizontal_first(gap: np.ndarray, reach: float) -> np.ndarray:
+    """The smallest move of a chain's base that brings a target ``gap`` away within ``reach``,
+    moving up or down only by what the chain cannot cover vertically: a foot target far ahead on
+    the floor moves the body forward, not into the floor."""
+    dy = float(gap[1])
+    vertical = dy - float(np.clip(dy, -reach, reach))
+    across = np.sqrt(max(reach**2 - (dy - vertical) ** 2, 0.0))
+    flat = np.array([gap[0], 0.0, gap[2]])
+    h = float(np.linalg.norm(flat))
+    out = flat * (1 - across / h) if h > across else np.zeros(3)
+    out[1] = vertical
+    return out
 
 
 def reach_paths(joints: np.ndarray, skeleton: Skeleton, targets: np.ndarray, mask: np.ndarray,

@@ -10,11 +10,19 @@ from collections.abc import Iterator
 from pathlib import Path
 
 
-def _umask() -> int:
-    """The process's umask (reading it means setting it; set straight back)."""
+def _read_umask() -> int:
+    """The process's umask, read once at import (reading it means setting it, which another
+    thread creating a file at that moment would see)."""
     mask = os.umask(0o022)
     os.umask(mask)
     return mask
+
+
+_UMASK = _read_umask()
+
+
+def _umask() -> int:
+    return _UMASK
 
 
 @contextlib.contextmanager
