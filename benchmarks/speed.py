@@ -1,11 +1,14 @@
 """Interactive speed, measured side by side in one run on one build: the README's motion (a 2 m
 circle, arms raised at frame 60, a kick at frame 140; 196 frames) with the default schedule and
-with the 100-step one, the latency of ``ikmo serve`` (cold start, p50/p95 per request) and the
-throughput at batch 1, 8 and 64.
+with the full one (100 steps, the previous default; ``ikmo.schedules``), the latency of
+``ikmo serve`` (cold start, p50/p95 per request) and the throughput at batch 1, 8 and 64.
 
     python -m benchmarks.speed [--steps N] [--repeat 5] [--requests 20] [--batches 1 8 64] [--threads 2]
+                               [--quality FAST_RESULTS FULL_RESULTS]
 
-``--steps`` times a candidate schedule in the default's place (the default: ``ikmo generate``'s).
+``--steps`` times the default schedule with another step count. ``--quality`` prints the
+paired comparison of two ``ikmo eval`` runs of the default protocol (``ikmo eval`` and
+``ikmo eval --schedule full``): both rows, the difference's interval and each metric's margin.
 
 Times are wall seconds of the whole call a user makes (sampling, Motion Optimization, foot
 planting, finishing); the two schedules alternate run by run so a slow spell hits both.
@@ -21,6 +24,7 @@ import statistics
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import torch
 from rich.console import Console
@@ -28,6 +32,7 @@ from rich.table import Table
 
 from ikmo.generate import build_spec, options_from_flags
 from ikmo.pipeline import GenerationOptions, IKMoPipeline
+from ikmo.schedules import get_schedule
 
 PROMPT = "a person walks in a circle"
 TRAJECTORY = "circle:radius=2"
@@ -38,21 +43,22 @@ def readme_spec():
     return build_spec(PROMPT, trajectory=TRAJECTORY, keyframes=KEYFRAMES)
 
 
-def options(steps: int | None) -> GenerationOptions:
-    """``ikmo generate``'s options with only the step count changed."""
-    return options_from_flags(steps=steps, guidance_scale=2.5, seed=0, controlnet=True, optimization=True, tau=None, progress=False)
+def options(schedule: str | None = None, steps: int | None = None) -> GenerationOptions:
+    """``ikmo generate``'s options for a named schedule (None: the default), ``steps`` replacing its step count."""
+    return options_from_flags(steps=steps, guidance_scale=2.5, seed=0, controlnet=True, optimization=True, tau=None, progress=False,
+                              schedule=schedule)  # fmt: skip
 
 
-def alternate(pipe: IKMoPipeline, spec, schedules: dict[str, int | None], repeat: int) -> dict[str, list[float]]:
+def alternate(pipe: IKMoPipeline, spec, schedules: dict[str, GenerationOptions], repeat: int) -> dict[str, list[float]]:
     """Seconds per call of each schedule, the schedules taking turns (after one warm-up each)."""
     times: dict[str, list[float]] = {name: [] for name in schedules}
-    for steps in schedules.values():
-        pipe.generate_spec(spec, options=options(steps))
+    for opts in schedules.values():
+        pipe.generate_spec(spec, options=opts)
     for r in range(repeat):
         names = list(schedules)[r % len(schedules) :] + list(schedules)[: r % len(schedules)]
         for name in names:
             start = time.perf_counter()
-            pipe.generate_spec(spec, options=options(schedules[name]))
+            pipe.generate_spec(spec, options=schedules[name])
             times[name].append(time.perf_counter() - start)
     return times
 
@@ -63,7 +69,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def serve_latency(spec_json: dict, requests: int, threads: int, steps: int | None) -> tuple[float, list[float]]:
+def serve_latency(spec_json: dict, requests: int, threads: int, steps: int | None = None) -> tuple[float, list[float]]:
     """Cold start of ``ikmo serve`` (process start to the first answered /health) and the
     seconds of each ``POST /jobs`` → events → result round trip after one warm-up."""
     from ikmo.serve.client import ServeClient, ServerError
@@ -110,29 +116,37 @@ def main() -> None:
     ap.add_argument("--requests", type=int, default=20, help="requests through ikmo serve")
     ap.add_argument("--batches", type=int, nargs="*", default=[1, 8, 64])
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--steps", type=int, default=None, help="the schedule to time against 100 steps (default: ikmo generate's)")
+    ap.add_argument("--steps", type=int, default=None, help="the default schedule with this step count, timed against the full one")
+    ap.add_argument("--quality", nargs=2, metavar=("FAST", "FULL"), default=None,
+                    help="results folders of `ikmo eval` and `ikmo eval --schedule full` to compare")
     ap.add_argument("--json", default=None, help="also write the numbers to this file")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     console = Console()
     pipe = IKMoPipeline.from_pretrained()
     spec = readme_spec()
-    default_steps = args.steps or GenerationOptions.steps
+    if args.quality:
+        from ikmo.eval.compare import compare_runs, render
+
+        fast_dir, full_dir = (Path(p) for p in args.quality)
+        console.print(render(compare_runs(fast_dir, full_dir), fast_dir, full_dir, "ours"), markup=False, highlight=False)
+    fast, full = get_schedule(None), get_schedule("full")
+    default_steps = args.steps or fast.steps
     label = "candidate" if args.steps else "default"
-    schedules = {f"{label} ({default_steps} steps)": default_steps, "100 steps": 100}
+    schedules = {f"{label}: {fast.name}, {default_steps} steps": options(steps=args.steps), f"{full.name}: {full.steps} steps": options(full.name)}
     times = alternate(pipe, spec, schedules, args.repeat)
-    fast, slow = (statistics.median(times[n]) for n in schedules)
+    fast_s, slow_s = (statistics.median(times[n]) for n in schedules)
     table = Table(title=f"the README's motion ({spec.length} frames, circle + 2 keyframes), {args.threads} threads, median of {args.repeat}")
     for col in ("schedule", "seconds per motion", "runs"):
         table.add_column(col)
     for name, ts in times.items():
         table.add_row(name, f"{statistics.median(ts):.3f}", " ".join(f"{t:.2f}" for t in ts))
     console.print(table)
-    console.print(f"speed-up of the {label} over 100 steps: [bold]{slow / fast:.1f}x[/]")
-    numbers: dict = {"default_steps": default_steps, "seconds": times, "speedup": slow / fast}
+    console.print(f"speed-up of the {label} over the full schedule: [bold]{slow_s / fast_s:.1f}x[/]")
+    numbers: dict = {"default_steps": default_steps, "seconds": times, "speedup": slow_s / fast_s}
 
     if args.requests:
-        cold, lat = serve_latency(spec.model_dump(mode="json"), args.requests, args.threads, default_steps)
+        cold, lat = serve_latency(spec.model_dump(mode="json"), args.requests, args.threads, args.steps)
         console.print(f"ikmo serve: cold start {cold:.2f} s; {len(lat)} requests: p50 {percentile(lat, 0.5):.3f} s, p95 {percentile(lat, 0.95):.3f} s")
         numbers["serve"] = {"cold_start_s": cold, "latencies_s": lat}
 
@@ -143,7 +157,7 @@ def main() -> None:
         numbers["throughput"] = {}
         for batch in args.batches:
             start = time.perf_counter()
-            pipe.generate_spec(spec, samples=batch, options=options(default_steps))
+            pipe.generate_spec(spec, samples=batch, options=options(steps=args.steps))
             secs = time.perf_counter() - start
             table.add_row(str(batch), f"{secs:.2f}", f"{batch / secs:.2f}")
             numbers["throughput"][batch] = batch / secs

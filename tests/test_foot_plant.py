@@ -131,3 +131,27 @@ def test_kit_millimetres_are_planted_like_metres() -> None:
 def test_bad_settings_are_named(field: str, value: float) -> None:
     with pytest.raises(ValueError, match=f"foot planting {field}"):
         FootPlantConfig(**{field: value})
+
+
+@pytest.mark.skipif(kinematics.backend() != "rust", reason="the Rust extension is not built")
+@pytest.mark.parametrize("chain", [4, 3])
+def test_the_rust_descent_takes_the_torch_loops_steps(chain: int) -> None:
+    """The CPU path (``ikmo_kin::plant_descend``) against the torch loop it replaced, the
+    reference on other devices: the same legs to a micrometre, fixed frames and hips exact."""
+    from ikmo.diffusion.foot_plant import _bone_lengths, descend_legs
+
+    cfg = FootPlantConfig()
+    joints = recover_from_ric(sliding_features(80, seed=3))
+    index = torch.tensor([c[-chain:] if chain < 4 else c for c in leg_chains(HUMANML3D)])  # 3: knee, ankle, toe as a chain
+    legs = joints[:, :, index]
+    legs = legs + torch.randn(legs.shape, generator=torch.Generator().manual_seed(5)) * 0.01
+    planted = torch.ones(legs.shape[0], legs.shape[1] - 1, 2, dtype=torch.bool)
+    planted[:, ::7] = False
+    rest = torch.nanmedian(_bone_lengths(legs), dim=1, keepdim=True).values
+    movable = torch.ones(legs.shape[:2], dtype=torch.bool)
+    movable[:, ::11] = False
+    ref = descend_legs(legs, planted, rest, movable, cfg, backend="torch")
+    fast = descend_legs(legs, planted, rest, movable, cfg, backend="rust")
+    assert (ref - legs).abs().max() > 1e-3  # it moved the legs
+    assert (fast - ref).abs().max() < 1e-6
+    assert torch.equal(fast[:, ::11], legs[:, ::11]) and torch.equal(fast[..., 0, :], legs[..., 0, :])

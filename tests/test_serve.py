@@ -26,6 +26,7 @@ from ikmo.serve import ServeClient, ServerError, ServeSettings, create_app, pipe
 
 LOCAL = "http://127.0.0.1:8765"
 STEPS = 4  # a short chain: these tests check the transport, not the sampler
+QUEUE = 4  # waiting places of the real server process
 
 
 @pytest.fixture(scope="module")
@@ -189,7 +190,7 @@ def server():
     """A real ``ikmo serve`` process (uvicorn) on a free port."""
     port = _free_port()
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen([sys.executable, "-m", "ikmo.cli", "serve", "--port", str(port), "--queue", "2"],
+    proc = subprocess.Popen([sys.executable, "-m", "ikmo.cli", "serve", "--port", str(port), "--queue", str(QUEUE)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, text=True)  # fmt: skip
     url = f"http://127.0.0.1:{port}"
     client = ServeClient(url, timeout=5)
@@ -220,7 +221,7 @@ def test_generate_cli_through_a_real_server(server, tmp_path: Path) -> None:
     assert np.array_equal(remote.joints, local.joints)
     assert (tmp_path / "remote.bvh").read_text().startswith("HIERARCHY")
     health = ServeClient(server).health()
-    assert health["skeleton"] == "humanml3d" and health["queue"]["capacity"] == 2
+    assert health["skeleton"] == "humanml3d" and health["queue"]["capacity"] == QUEUE
 
 
 def test_generate_cli_reports_server_errors(server, tmp_path: Path) -> None:
@@ -253,3 +254,146 @@ def test_image_keyframes_are_estimated_and_placed_on_the_path(client, spec_json,
     assert any("arms.npy" in s for s in m.meta["spec"]["provenance"]["inputs"])
     bad = client.post("/generate", json={**body, "images": [{"frame": 45, "name": "x.jpg", "data": "not base64!"}]})
     assert bad.status_code == 422 and "base64" in bad.json()["detail"]
+
+
+# The real server process, reached over a socket by plain HTTP clients (http.client, urllib).
+
+
+def _raw(url: str, method: str, path: str, body: bytes = b"", headers: dict[str, str] | None = None) -> tuple[int, dict, dict]:
+    """``(status, JSON body, headers)`` of one request sent as bytes (malformed ones too)."""
+    import http.client
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(url)
+    conn = http.client.HTTPConnection(parts.hostname, parts.port, timeout=120)
+    try:
+        conn.request(method, path, body=body, headers={"Content-Type": "application/json", **(headers or {})})
+        res = conn.getresponse()
+        data = res.read()
+        try:
+            payload = json.loads(data)
+        except ValueError:
+            payload = {"bytes": len(data)}
+        return res.status, payload, {k.lower(): v for k, v in res.getheaders()}
+    finally:
+        conn.close()
+
+
+def _wait_for(predicate, seconds: float = 60.0, every: float = 0.05) -> bool:
+    deadline = time.time() + seconds
+    while time.time() < deadline:
+        if predicate():
+            return True
+        time.sleep(every)
+    return False
+
+
+def _idle(url: str) -> bool:
+    q = ServeClient(url).health()["queue"]
+    return q["waiting"] == 0 and q["running"] == 0
+
+
+def _on_its_path(m: MotionFile) -> float:
+    return float(np.abs(m.joints[m.traj_mask, 0] - m.traj[m.traj_mask]).max())
+
+
+@pytest.mark.parametrize(
+    ("body", "headers", "status", "words"),
+    [
+        (b"{not json", {}, 422, "not JSON"),
+        (json.dumps({"spec": {"prompt": "walk", "length": 60}, "stepz": 10}).encode(), {}, 422, "stepz"),
+        (json.dumps({"spec": {"prompt": "walk", "length": 60}, "schedule": "slow"}).encode(), {}, 422, "schedule"),
+        (json.dumps({"prompt": "walk", "length": 5000}).encode(), {}, 422, "length"),
+        (b"[" + b"0," * (3 * 1024 * 1024) + b"0]", {}, 413, "limit"),
+        (json.dumps({"prompt": "walk", "length": 60}).encode(), {"Host": "evil.example"}, 403, "host"),
+    ],
+    ids=["malformed-json", "wrong-schema", "unknown-schedule", "5000-frames", "oversize-body", "foreign-host"],
+)
+def test_the_real_server_refuses_bad_requests_with_the_reason(server, body, headers, status, words) -> None:
+    code, payload, _ = _raw(server, "POST", "/generate", body, headers)
+    assert code == status, payload
+    assert words in payload["detail"]
+    assert ServeClient(server).health()["status"] == "ok"
+
+
+def test_twenty_concurrent_requests_on_a_queue_of_four(server, spec_json) -> None:
+    """Every request is answered, 200 or 503 with Retry-After; at least the queued ones come
+    back as motions on their path; none is lost and the server is idle and healthy after."""
+    assert _wait_for(lambda: _idle(server))
+    answers: dict[int, tuple[int, bytes, dict]] = {}
+
+    def ask(i: int) -> None:
+        import urllib.error
+        import urllib.request
+
+        req = urllib.request.Request(f"{server}/generate", data=json.dumps({"spec": spec_json, "steps": STEPS, "seed": i}).encode(),
+                                     headers={"Content-Type": "application/json"}, method="POST")  # fmt: skip
+        try:
+            with urllib.request.urlopen(req, timeout=300) as res:
+                answers[i] = (res.status, res.read(), {k.lower(): v for k, v in res.headers.items()})
+        except urllib.error.HTTPError as e:
+            answers[i] = (e.code, e.read(), {k.lower(): v for k, v in e.headers.items()})
+
+    threads = [threading.Thread(target=ask, args=(i,)) for i in range(20)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(300)
+    assert sorted(answers) == list(range(20)), "a request got no answer"
+    codes = [answers[i][0] for i in range(20)]
+    assert set(codes) <= {200, 503}, codes
+    done = [i for i in range(20) if codes[i] == 200]
+    assert len(done) >= QUEUE, codes
+    for i in done:
+        m = MotionFile.from_bytes(answers[i][1])
+        assert m.meta["seed"] == i and np.isfinite(m.joints).all()
+        assert _on_its_path(m) < 1e-3
+    for i in range(20):
+        if codes[i] == 503:
+            assert int(answers[i][2]["retry-after"]) >= 1 and b"busy" in answers[i][1]
+    assert _wait_for(lambda: _idle(server)) and ServeClient(server).health()["status"] == "ok"
+
+
+def test_the_progress_stream_reports_every_step(server, spec_json) -> None:
+    client = ServeClient(server)
+    job = client.submit(spec_json, steps=6)
+    events = list(client.events(job["id"]))
+    steps = [s["step"] for e, s in events if e == "status" and s["state"] == "running" and s["step"] > 0]
+    assert steps == sorted(steps) and steps[-1] == 6 and len(set(steps)) >= 3
+    assert events[-1][0] == "done" and events[-1][1]["progress"] == 1.0
+
+
+def test_cancelling_frees_the_place(server, spec_json) -> None:
+    """A waiting job cancelled frees its place at once; a running one stops at its next step
+    (a 1000-step job ends within seconds), and the jobs behind it run; a client that hangs
+    up on POST /generate cancels its job."""
+    client = ServeClient(server)
+    assert _wait_for(lambda: _idle(server))
+    long = client.submit(spec_json, steps=1000)
+    assert _wait_for(lambda: client._json(long["status"])["step"] >= 1)
+    waiting = [client.submit(spec_json, steps=STEPS, seed=i) for i in range(QUEUE)]
+    with pytest.raises(ServerError) as full:
+        client.submit(spec_json, steps=STEPS)
+    assert full.value.status == 503
+    assert client.cancel(waiting[1]["id"])["state"] == "cancelled"
+    extra = client.submit(spec_json, steps=STEPS, seed=99)  # the freed place
+    stopped = time.time()
+    assert client.cancel(long["id"])["state"] == "running"  # stops at its next step
+    assert _wait_for(lambda: client._json(long["status"])["state"] == "cancelled", 30)
+    assert time.time() - stopped < 30 and client._json(long["status"])["step"] < 1000
+    code, payload, _ = _raw(server, "GET", f"/jobs/{long['id']}/result")
+    assert code == 410 and "cancelled" in payload["detail"]
+    for job in (waiting[0], waiting[2], extra):
+        assert _wait_for(lambda job=job: client._json(job["status"])["state"] == "done", 120)
+    assert client._json(waiting[1]["status"])["state"] == "cancelled"
+
+    import http.client
+    from urllib.parse import urlsplit
+
+    assert _wait_for(lambda: _idle(server), 120)
+    parts = urlsplit(server)
+    conn = http.client.HTTPConnection(parts.hostname, parts.port, timeout=60)
+    conn.request("POST", "/generate", body=json.dumps({"spec": spec_json, "steps": 1000}), headers={"Content-Type": "application/json"})
+    assert _wait_for(lambda: client.health()["queue"]["running"] == 1, 30)
+    conn.close()  # hang up
+    assert _wait_for(lambda: _idle(server), 30), "the job of a client that hung up kept running"

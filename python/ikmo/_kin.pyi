@@ -27,6 +27,7 @@ __all__ = [
     "joint_descend",
     "joint_loss_grad",
     "num_threads",
+    "plant_descend",
     "pose_dist",
     "recover_joints",
     "skating_ratio",
@@ -122,6 +123,13 @@ def joint_descend(
 ) -> _F32Array:
     """``iters`` descent steps on ``z`` (in place) toward OmniControl's joint objective;
     returns the loss ``[B]`` at the last iterate evaluated."""
+
+def plant_descend(
+    legs: _F32Array, planted: _BoolArray, rest: _F32Array, movable: _BoolArray, joints_per_leg: int,
+    step: float, bone_weight: float, iters: int,
+) -> None:
+    """Foot planting's descent on ``legs [B, T, S*L*3]`` (metres) in place: ``planted
+    [B, T-1, S]`` held transitions, ``rest [B, S*(L-1)]`` bone lengths, ``movable [B, T]``."""
 
 def num_threads() -> int:
     """Number of rayon worker threads the kernels use."""

@@ -7,6 +7,8 @@ from typing import TYPE_CHECKING
 
 import typer
 
+from ikmo.schedules import DEFAULT_SCHEDULE, schedule_help
+
 if TYPE_CHECKING:
     from ikmo.motion_file import MotionFile
 
@@ -36,7 +38,8 @@ def edit(
     png: Path = typer.Option(None, "--png", help="Also render the paper-style figure."),
     model: Path = typer.Option(None, "--model", "-m", help="Checkpoint folder (default: the shipped model)."),
     seed: int = typer.Option(0, "--seed"),
-    steps: int = typer.Option(100, "--steps", help="Sampler steps (respaced)."),
+    schedule: str = typer.Option(DEFAULT_SCHEDULE, "--schedule", help=f"Sampling schedule ({schedule_help()})."),
+    steps: int = typer.Option(None, "--steps", help="Sampler steps (respaced), replacing the schedule's."),
     quiet: bool = typer.Option(False, "--quiet", "-q"),
 ) -> None:
     """Regenerate part of a motion: frames outside --span stay exactly as they are."""
@@ -68,7 +71,7 @@ def edit(
             keyframes.append({"frame": req.frame, "pose": pose.tolist(), "source": req.source})
         pipeline = load_pipeline(model)
         options = options_from_flags(steps=steps, guidance_scale=2.5, seed=seed, controlnet=True, optimization=True, tau=None,
-                                     progress=not quiet, foot_plant=True, foot_cleanup=True)  # fmt: skip
+                                     progress=not quiet, foot_plant=True, foot_cleanup=True, schedule=schedule)  # fmt: skip
         edited = edit_motion(pipeline, motion, span=window, fill=fill, text=text, keyframes=keyframes, keep_path=not free_path,
                              options=options, where=str(source))
         if as_bvh:

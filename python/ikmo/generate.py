@@ -16,9 +16,10 @@ from pathlib import Path
 
 import torch
 
-from ikmo.diffusion import FootPlantConfig, GuidanceConfig
+from ikmo.diffusion import FootPlantConfig
 from ikmo.motion_file import MotionFile
 from ikmo.pipeline import GenerationOptions, IKMoPipeline
+from ikmo.schedules import get_schedule
 from ikmo.spec import MotionSpec
 from ikmo.utils.atomic import atomic_path
 
@@ -225,13 +226,17 @@ def options_from_flags(
     progress: bool = True,
     foot_plant: bool = True,
     foot_cleanup: bool = True,
+    schedule: str | None = None,
 ) -> GenerationOptions:
-    """The options of ``ikmo generate``'s flags (the guidance objective is the checkpoint's)."""
+    """The options of ``ikmo generate``'s flags (the guidance objective is the checkpoint's):
+    the named ``schedule`` (None: the default, ``ikmo.schedules``), its step count
+    replaced by ``steps`` when given."""
+    plan = get_schedule(schedule)
     guide = None
     if optimization:
-        guide = GuidanceConfig() if tau is None else GuidanceConfig(tau=tau)
+        guide = plan.guidance_config() if tau is None else plan.guidance_config(tau=tau)
     return GenerationOptions(
-        steps=steps, guidance_scale=guidance_scale, seed=seed, use_controlnet=controlnet, optimization=guide,
+        steps=plan.steps if steps is None else steps, guidance_scale=guidance_scale, seed=seed, use_controlnet=controlnet, optimization=guide,
         foot_plant=FootPlantConfig() if foot_plant else None, foot_cleanup=foot_cleanup, progress=progress,
     )
 

@@ -7,6 +7,8 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
+from ikmo.schedules import DEFAULT_SCHEDULE, schedule_help
+
 if TYPE_CHECKING:
     from ikmo.motion_file import MotionFile
     from ikmo.spec import MotionSpec
@@ -30,7 +32,8 @@ def generate(
     variant: str = typer.Option(None, "--variant", help="A ControlNet variant stored with the checkpoint."),
     samples: int = typer.Option(1, "--num-samples", "-n", min=1, max=64, help="Motions to sample; sample i has seed seed+i and equals a single run with that seed."),
     seed: int = typer.Option(0, "--seed"),
-    steps: int = typer.Option(100, "--steps", help="Sampler steps (respaced); 1000 = full DDPM."),
+    schedule: str = typer.Option(DEFAULT_SCHEDULE, "--schedule", help=f"Sampling schedule ({schedule_help()})."),
+    steps: int = typer.Option(None, "--steps", help="Sampler steps (respaced), replacing the schedule's; 1000 = full DDPM."),
     guidance_scale: float = typer.Option(2.5, "--guidance-scale", help="Classifier-free guidance on the text."),
     tau: float = typer.Option(None, "--tau", help="Motion Optimization strength (default 20)."),
     controlnet: bool = typer.Option(True, "--controlnet/--no-controlnet", help="Use the Motion ControlNet."),
@@ -75,7 +78,7 @@ def generate(
             if model is not None or variant is not None:
                 raise ValueError("--model/--variant: with --server the server's model is used (start it with `ikmo serve --model ...`)")
             flags = {
-                "samples": samples, "seed": seed, "steps": steps, "guidance_scale": guidance_scale, "tau": tau,
+                "samples": samples, "seed": seed, "schedule": schedule, "steps": steps, "guidance_scale": guidance_scale, "tau": tau,
                 "controlnet": controlnet, "optimization": optimization, "foot_plant": foot_plant, "foot_cleanup": foot_cleanup,
             }
             motions = generate_on_server(server, motion_spec, flags, progress=not quiet)
@@ -83,7 +86,7 @@ def generate(
             pipeline = load_pipeline(model, variant)
             options = options_from_flags(
                 steps=steps, guidance_scale=guidance_scale, seed=seed, controlnet=controlnet, optimization=optimization,
-                tau=tau, progress=not quiet, foot_plant=foot_plant, foot_cleanup=foot_cleanup,
+                tau=tau, progress=not quiet, foot_plant=foot_plant, foot_cleanup=foot_cleanup, schedule=schedule,
             )
             motions = pipeline.generate_spec(motion_spec, samples=samples, options=options)
         renderers: list[str] = []

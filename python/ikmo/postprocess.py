@@ -33,24 +33,30 @@ def contact_segments(contact: np.ndarray, min_frames: int = 2) -> list[tuple[int
 
 def two_bone_ik(hip: np.ndarray, knee: np.ndarray, ankle: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """New (knee, ankle) reaching ``target`` from ``hip`` with the original bone lengths, the
-    knee kept in the plane through the hip, the target and the original knee."""
-    a = np.linalg.norm(knee - hip)
-    b = np.linalg.norm(ankle - knee)
+    knee kept in the plane through the hip, the target and the original knee. Each argument
+    is one point ``[3]`` or one per frame ``[N, 3]``."""
+    if np.ndim(hip) == 1:
+        k, a = two_bone_ik(*(np.asarray(v, np.float64)[None] for v in (hip, knee, ankle, target)))
+        return k[0], a[0]
+    a = np.linalg.norm(knee - hip, axis=-1)
+    b = np.linalg.norm(ankle - knee, axis=-1)
     to_target = target - hip
-    d = float(np.linalg.norm(to_target))
-    if d < 1e-9 or a < 1e-9 or b < 1e-9:
-        return knee, ankle
-    d_clamped = float(np.clip(d, abs(a - b) + 1e-6, a + b - 1e-6))
-    u = to_target / d
-    pole = (knee - hip) - np.dot(knee - hip, u) * u
-    if np.linalg.norm(pole) < 1e-9:  # straight leg: bend forward
-        pole = np.array([0.0, 0.0, 1.0]) - np.dot([0.0, 0.0, 1.0], u) * u
-    w = pole / np.linalg.norm(pole)
-    cos_alpha = (a * a + d_clamped * d_clamped - b * b) / (2 * a * d_clamped)
-    alpha = np.arccos(np.clip(cos_alpha, -1.0, 1.0))
-    new_knee = hip + a * (np.cos(alpha) * u + np.sin(alpha) * w)
-    new_ankle = hip + u * d_clamped
-    return new_knee, new_ankle
+    d = np.linalg.norm(to_target, axis=-1)
+    keep = (d < 1e-9) | (a < 1e-9) | (b < 1e-9)
+    d_safe = np.where(keep, 1.0, d)
+    d_clamped = np.clip(d, np.abs(a - b) + 1e-6, a + b - 1e-6)
+    u = to_target / d_safe[:, None]
+    pole = (knee - hip) - np.sum((knee - hip) * u, axis=-1, keepdims=True) * u
+    up = np.array([0.0, 0.0, 1.0])
+    straight = np.linalg.norm(pole, axis=-1) < 1e-9  # straight leg: bend forward
+    pole = np.where(straight[:, None], up - (u @ up)[:, None] * u, pole)
+    w = pole / np.where(keep | (np.linalg.norm(pole, axis=-1) == 0), 1.0, np.linalg.norm(pole, axis=-1))[:, None]
+    a_safe = np.where(keep, 1.0, a)
+    cos_alpha = (a * a + d_clamped * d_clamped - b * b) / (2 * a_safe * np.where(keep, 1.0, d_clamped))
+    alpha = np.arccos(np.clip(cos_alpha, -1.0, 1.0))[:, None]
+    new_knee = hip + a[:, None] * (np.cos(alpha) * u + np.sin(alpha) * w)
+    new_ankle = hip + u * d_clamped[:, None]
+    return np.where(keep[:, None], knee, new_knee), np.where(keep[:, None], ankle, new_ankle)
 
 
 def planted_frames(joints: np.ndarray, toe: int, contact: np.ndarray | None, height: float, fps: float) -> np.ndarray:
@@ -65,30 +71,33 @@ def planted_frames(joints: np.ndarray, toe: int, contact: np.ndarray | None, hei
     return planted
 
 
-def _blend_toe(toe: np.ndarray, anchor: np.ndarray, weight: float) -> np.ndarray:
-    """The toe moved ``weight`` of the way to the anchor on the ground plane (height kept)."""
+def _blend_toes(toe: np.ndarray, anchor: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """``[N, 3]`` toes moved ``weight [N]`` of the way to the anchor on the ground plane (heights kept)."""
     target = toe.copy()
-    target[[0, 2]] = (1 - weight) * toe[[0, 2]] + weight * anchor[[0, 2]]
+    w = weight[:, None]
+    target[:, [0, 2]] = (1 - w) * toe[:, [0, 2]] + w * anchor[[0, 2]]
     return target
 
 
-def _reachable_weight(toe: np.ndarray, anchor: np.ndarray, foot: np.ndarray, hip: np.ndarray, reach: float, weight: float) -> float:
-    """The largest blend weight ``≤ weight`` whose ankle target (the blended toe minus the
-    foot's offset) the leg can still reach from ``hip``; ``w = 0``, the original ankle, always
-    can. Where the pelvis has travelled too far from a pinned foot, pinning it fully would
-    stretch the leg toward the anchor and lift the foot off the ground; the foot slides a
-    little instead."""
+def _reachable_weights(toe: np.ndarray, anchor: np.ndarray, foot: np.ndarray, hip: np.ndarray, reach: np.ndarray,
+                       weight: np.ndarray) -> np.ndarray:
+    """Per frame (``[N, 3]`` toes, foot offsets and hips, ``[N]`` reaches and weights) the
+    largest blend weight ``≤ weight`` whose ankle target (the blended toe minus the foot's
+    offset) the leg can still reach from the hip, found by bisection on all frames at once;
+    ``w = 0``, the original ankle, always can. Where the pelvis has travelled too far from a
+    pinned foot, pinning it fully would stretch the leg toward the anchor and lift the foot
+    off the ground; the foot slides a little instead."""
 
-    def reachable(w: float) -> bool:
-        return bool(np.linalg.norm(_blend_toe(toe, anchor, w) - foot - hip) <= reach)
+    def reachable(w: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(_blend_toes(toe, anchor, w) - foot - hip, axis=-1) <= reach
 
-    if reachable(weight):
-        return weight
-    lo, hi = 0.0, weight
+    lo, hi = np.zeros_like(weight), weight.copy()
+    done = reachable(weight)
     for _ in range(20):
         mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if reachable(mid) else (lo, mid)
-    return lo
+        ok = reachable(mid)
+        lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
+    return np.where(done, weight, lo)
 
 
 def held_weights(frames: int, fixed: np.ndarray | None, blend: int) -> np.ndarray:
@@ -140,24 +149,22 @@ def fix_foot_skating(
         for start, stop in contact_segments(planted, min_frames):
             anchor = out[start:stop, toe].mean(axis=0)
             lo, hi = max(0, start - blend), min(frames, stop + blend)
-            for t in range(lo, hi):
-                if t < start:
-                    w = (t - lo + 1) / (start - lo + 1)
-                elif t >= stop:
-                    w = (hi - t) / (hi - stop + 1)
-                else:
-                    w = 1.0
-                w *= hold[t]
-                if w <= 0.0:
-                    continue
-                foot = out[t, toe] - out[t, ankle]
-                reach = np.linalg.norm(out[t, knee] - out[t, hip]) + np.linalg.norm(out[t, ankle] - out[t, knee])
-                w = _reachable_weight(out[t, toe], anchor, foot, out[t, hip], 0.999 * reach, w)
-                toe_target = _blend_toe(out[t, toe], anchor, w)
-                new_knee, new_ankle = two_bone_ik(out[t, hip], out[t, knee], out[t, ankle], toe_target - foot)
-                out[t, knee] = new_knee
-                out[t, ankle] = new_ankle
-                out[t, toe] = new_ankle + foot
+            t = np.arange(lo, hi)
+            w = np.where(t < start, (t - lo + 1) / (start - lo + 1), np.where(t >= stop, (hi - t) / (hi - stop + 1), 1.0))
+            w = w * hold[lo:hi]
+            t, w = t[w > 0.0], w[w > 0.0]
+            if len(t) == 0:
+                continue
+            # The frames of one segment are independent; a later segment's blend frames see
+            # this one's result, so segments run in order.
+            foot = out[t, toe] - out[t, ankle]
+            reach = np.linalg.norm(out[t, knee] - out[t, hip], axis=-1) + np.linalg.norm(out[t, ankle] - out[t, knee], axis=-1)
+            w = _reachable_weights(out[t, toe], anchor, foot, out[t, hip], 0.999 * reach, w)
+            toe_target = _blend_toes(out[t, toe], anchor, w)
+            new_knee, new_ankle = two_bone_ik(out[t, hip], out[t, knee], out[t, ankle], toe_target - foot)
+            out[t, knee] = new_knee
+            out[t, ankle] = new_ankle
+            out[t, toe] = new_ankle + foot
     return out.astype(np.float32)
 
 

@@ -26,6 +26,7 @@ pub mod align;
 pub mod error;
 pub mod guidance;
 pub mod metrics;
+pub mod plant;
 pub mod process;
 pub mod quat;
 pub mod recover;
@@ -41,6 +42,7 @@ pub use guidance::{
     GuidanceOutput, JointTargets, Objective,
 };
 pub use metrics::{control_errors, pose_dist, skating_ratio};
+pub use plant::{plant_descend, PlantDescent};
 pub use process::{features_from_joints, process_sequence, ProcessOptions};
 pub use recover::recover_joints;
 pub use skeleton::{FeatureLayout, Skeleton, HUMANML3D, KIT};

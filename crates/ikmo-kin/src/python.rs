@@ -434,6 +434,22 @@ fn joint_descend<'py>(
     Ok(loss.into_pyarray(py))
 }
 
+/// Foot planting's descent on `legs` `[B, T, S*L*3]` (metres) in place (see `plant::plant_descend`).
+#[pyfunction]
+#[pyo3(signature = (legs, planted, rest, movable, joints_per_leg, step, bone_weight, iters))]
+#[allow(clippy::too_many_arguments)]
+#[rustfmt::skip] // the parameter list packed: each binding must spell out its Python signature
+fn plant_descend(
+    py: Python<'_>, mut legs: PyReadwriteArray3<'_, f32>, planted: PyReadonlyArray3<'_, bool>,
+    rest: PyReadonlyArray2<'_, f32>, movable: PyReadonlyArray2<'_, bool>, joints_per_leg: usize,
+    step: f32, bone_weight: f32, iters: usize,
+) -> PyResult<()> {
+    let descent = crate::plant::PlantDescent { joints_per_leg, step, bone_weight, iters };
+    let (pv, rv, mv) = (planted.as_array(), rest.as_array(), movable.as_array());
+    let lv = legs.as_array_mut();
+    released(py, || crate::plant::plant_descend(lv, pv, rv, mv, &descent))
+}
+
 /// Number of rayon worker threads the kernels use.
 #[pyfunction]
 fn num_threads() -> usize {
@@ -468,6 +484,7 @@ fn _kin(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(joint_loss_grad, m)?)?;
     m.add_function(wrap_pyfunction!(guidance_descend, m)?)?;
     m.add_function(wrap_pyfunction!(joint_descend, m)?)?;
+    m.add_function(wrap_pyfunction!(plant_descend, m)?)?;
     m.add_function(wrap_pyfunction!(num_threads, m)?)?;
     Ok(())
 }

@@ -112,6 +112,26 @@ def _energy_gradient(
     return grad
 
 
+def descend_legs(
+    legs: torch.Tensor, planted: torch.Tensor, rest: torch.Tensor, movable: torch.Tensor, cfg: FootPlantConfig, backend: str = "auto"
+) -> torch.Tensor:
+    """``cfg.iters`` gradient steps of E on leg chains ``legs [B, T, 2, L, 3]`` (metres), the
+    joints below the hips of ``movable [B, T]`` frames moving: in Rust on the CPU when the
+    extension is built (``backend="auto"``), else the torch loop (any device; the reference)."""
+    from ikmo import kinematics
+    from ikmo.kinematics import _rust
+
+    if backend == "rust" or (backend == "auto" and legs.device.type == "cpu" and kinematics.backend() == "rust"):
+        out = _rust.plant_descend(legs.detach().cpu().numpy(), planted.cpu().numpy(), rest.reshape(rest.shape[0], -1).cpu().numpy(),
+                                  movable.cpu().numpy(), cfg.step, cfg.bone_weight, cfg.iters)  # fmt: skip
+        return torch.from_numpy(out).to(legs.device, legs.dtype)
+    below_hip = (torch.arange(legs.shape[3], device=legs.device) > 0).to(legs.dtype)  # the hips stay put
+    moves = movable[..., None, None, None].to(legs.dtype) * below_hip[:, None]  # [B, T, 1, L, 1]
+    for _ in range(cfg.iters):
+        legs = legs - cfg.step * moves * _energy_gradient(legs, planted, rest, cfg.bone_weight)
+    return legs
+
+
 def plant_feet(
     features: torch.Tensor,
     skeleton: Skeleton,
@@ -139,10 +159,7 @@ def plant_feet(
     movable = frame_mask.clone()
     if fixed is not None:
         movable &= ~fixed.bool()
-    below_hip = (torch.arange(index.shape[1], device=x.device) > 0).to(x.dtype)  # the hips stay put
-    moves = movable[..., None, None, None].to(x.dtype) * below_hip[:, None]  # [B, T, 1, L, 1]
-    for _ in range(cfg.iters):
-        legs = legs - cfg.step * moves * _energy_gradient(legs, planted, rest, cfg.bone_weight)
+    legs = descend_legs(legs, planted, rest, movable, cfg)
 
     # Back to root-relative positions in the heading frame (the inverse of recover_from_ric).
     quat, root = root_rotation_and_position(x)
@@ -156,4 +173,4 @@ def plant_feet(
     return out.to(features.dtype)
 
 
-__all__ = ["FootPlantConfig", "grounded_transitions", "leg_chains", "plant_feet"]
+__all__ = ["FootPlantConfig", "descend_legs", "grounded_transitions", "leg_chains", "plant_feet"]

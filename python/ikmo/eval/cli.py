@@ -7,6 +7,8 @@ from pathlib import Path
 
 import typer
 
+from ikmo.schedules import schedule_help
+
 
 def _fail(e: Exception) -> None:
     from ikmo.errors import print_error
@@ -30,7 +32,8 @@ def eval_cmd(
     seeds: int | None = typer.Option(None, "--seeds", help="Paired seeds (windows, control frames and noise drawn anew per seed)."),
     limit: int | None = typer.Option(None, "--limit", help="Evaluate the first N test motions (a quick check; every file is still written)."),
     motions: int | None = typer.Option(None, "--motions", help="Test motions per level, stratified by source, one per take (0: all)."),
-    steps: int | None = typer.Option(None, "--steps", help="Sampling steps (overrides the protocol)."),
+    schedule: str | None = typer.Option(None, "--schedule", help=f"A named schedule's steps and Motion Optimization ({schedule_help()}; default: the protocol's, ikmo generate's)."),
+    steps: int | None = typer.Option(None, "--steps", help="Sampling steps (overrides the protocol and --schedule)."),
     out: Path | None = typer.Option(None, "--out", "-o", help="Folder for results.json/csv/md, the plots and the kept shards (default: eval-results/<model>)."),
     fresh: bool = typer.Option(False, "--fresh", help="Discard kept shards of an earlier run with the same settings."),
     evaluator: Path | None = typer.Option(None, "--evaluator", help="Evaluator folder from `ikmo train evaluator` (default: found by dataset)."),
@@ -70,7 +73,7 @@ def eval_cmd(
         from ikmo.eval.report import write_results
         from ikmo.eval.runner import evaluate
 
-        proto = _protocol(protocol, quick, full, seeds=seeds, steps=steps, seed=seed, motions=motions, limit=limit)
+        proto = _protocol(protocol, quick, full, schedule, seeds=seeds, steps=steps, seed=seed, motions=motions, limit=limit)
         methods = select_methods(ablation, rotations)
         ranks, device = from_environment(device)
         ev = load_t2m(t2m_evaluator, glove_dir=glove, stats_dir=t2m_stats) if t2m_evaluator is not None else None
@@ -99,10 +102,11 @@ def eval_cmd(
     console.print(f"[bold green]done[/] in {secs:.0f} s ({secs / 60:.1f} min{again}): " + ", ".join(str(p) for p in paths.values()))
 
 
-def _protocol(name: str, quick: bool, full: bool, **overrides):
+def _protocol(name: str, quick: bool, full: bool, schedule: str | None = None, **overrides):
     from dataclasses import replace
 
     from ikmo.eval.protocol import PROTOCOLS
+    from ikmo.schedules import get_schedule
 
     if quick and full:
         raise typer.BadParameter("--quick and --full: choose one")
@@ -110,7 +114,11 @@ def _protocol(name: str, quick: bool, full: bool, **overrides):
     if name not in PROTOCOLS:
         raise typer.BadParameter(f"--protocol: expected one of {', '.join(PROTOCOLS)}, got {name!r}")
     motions, limit = overrides.pop("motions"), overrides.pop("limit")
-    proto = PROTOCOLS[name].with_overrides(**overrides)
+    proto = PROTOCOLS[name]
+    if schedule is not None:
+        plan = get_schedule(schedule)
+        proto = replace(proto, steps=plan.steps, guidance=dict(plan.guidance))
+    proto = proto.with_overrides(**overrides)
     if motions is not None:
         proto = replace(proto, motions=motions if motions > 0 else None)
     if limit is not None:

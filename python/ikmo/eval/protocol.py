@@ -7,8 +7,9 @@ Four protocols are named:
   2-core CPU for the four methods: 80 test motions per level, drawn stratified by source and
   at most one per take, levels 5 frames, every 10th frame and 25 % (the in-betweening
   settings; 1 frame is ambiguous), 3 seeds (paired: every method gets the same windows,
-  control frames and initial noise per seed), 10 sampling steps with the Motion Optimization
-  schedule of ``ikmo generate``.
+  control frames and initial noise per seed), the default schedule of ``ikmo generate``
+  (:mod:`ikmo.schedules`: 8 sampler steps; ``--schedule full`` measures the 100-step
+  one).
 * ``quick`` — a development check in under 5 minutes: 16 motions, levels 5 and 25 %, 1 seed.
 * ``full`` — every test motion, the paper's five levels and every 10th frame, 3 seeds;
   resumable (finished shards are kept).
@@ -24,6 +25,10 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
 from ikmo.control import SPARSITY_LEVELS
+from ikmo.schedules import DEFAULT_SCHEDULE, SCHEDULES
+
+#: What ``ikmo generate`` samples with: the protocols measure the motion users receive.
+_GENERATE = SCHEDULES[DEFAULT_SCHEDULE]
 
 
 @dataclass(frozen=True)
@@ -35,10 +40,11 @@ class EvalProtocol:
     first: bool = False  # take the first ``motions`` test motions instead (``--limit``)
     levels: tuple[str, ...] = ("5", "every10", "25%")
     seeds: int = 3  # paired seeds: windows, control frames and noise drawn anew per seed
-    steps: int | None = 10  # sampling steps (None: the full chain)
+    steps: int | None = _GENERATE.steps  # sampling steps (None: the full chain)
     eta: float = 1.0
     guidance_scale: float = 2.5
-    guidance: dict[str, Any] = field(default_factory=dict)  # GuidanceConfig overrides (none: what `ikmo generate` uses)
+    # GuidanceConfig overrides: those of ``ikmo generate``'s default schedule ({}: GuidanceConfig's defaults).
+    guidance: dict[str, Any] = field(default_factory=lambda: dict(_GENERATE.guidance))
     batch_size: int = 40  # motions per shard (one generate() call)
     r_precision_batch: int = 32
     diversity_pairs: int = 300

@@ -381,3 +381,14 @@ def joint_descend(
 ) -> np.ndarray:
     """Rust: the fused loop of OmniControl's loss on ``z`` (changed in place): the loss ``[B]``."""
     return _call("joint_descend", z, mean, std, hint, mask, resolve(skeleton).name, step, iters, anneal, smooth_frames)
+
+
+def plant_descend(legs: np.ndarray, planted: np.ndarray, rest: np.ndarray, movable: np.ndarray, step: float, bone_weight: float,
+                  iters: int) -> np.ndarray:
+    """Rust: foot planting's descent (:func:`ikmo.diffusion.foot_plant.plant_feet`) on leg
+    chains ``legs [B, T, S, L, 3]`` (metres); returns the moved chains."""
+    b, t, s, n, _ = legs.shape
+    out = np.ascontiguousarray(legs, dtype=np.float32).reshape(b, t, s * n * 3).copy()
+    _call("plant_descend", out, np.ascontiguousarray(planted, dtype=bool), np.ascontiguousarray(rest, dtype=np.float32).reshape(b, s * (n - 1)),
+          np.ascontiguousarray(movable, dtype=bool), n, float(step), float(bone_weight), int(iters))  # fmt: skip
+    return out.reshape(b, t, s, n, 3)

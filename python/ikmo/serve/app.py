@@ -10,7 +10,10 @@ GET      /jobs/{id}/events         server-sent events: ``status`` on every chang
                                    ``done`` or ``failed``
 GET      /jobs/{id}/result         the motion: ``?format=npz`` (default; ``&sample=i``) or
                                    ``json`` (every sample)
-POST     /generate                 submit and wait: the result as ``/jobs/{id}/result``
+DELETE   /jobs/{id}                cancel: a waiting job at once, a running one at its next
+                                   sampler step; its place in the queue is free again
+POST     /generate                 submit and wait: the result as ``/jobs/{id}/result``; a
+                                   client that hangs up cancels its job
 =======  ========================  =========================================================
 
 The body of ``POST /jobs`` and ``/generate`` is a MotionSpec, or ``{"spec": MotionSpec,
@@ -120,6 +123,8 @@ def create_app(runner: Runner, settings: ServeSettings | None = None, *, info: d
         if job.state == "failed":
             code = 422 if job.error_kind == "input" else 500
             raise HTTPException(code, job.error or "generation failed")
+        if job.state == "cancelled":
+            raise HTTPException(410, f"job {job.id} was cancelled")
         if not job.done:
             raise HTTPException(409, f"job {job.id} is {job.state}; wait for it (GET {urls(job)['events']})")
         motions: list[MotionFile] = job.result
@@ -167,6 +172,12 @@ def create_app(runner: Runner, settings: ServeSettings | None = None, *, info: d
 
         return StreamingResponse(stream(), media_type="text/event-stream", headers={"Cache-Control": "no-cache"})
 
+    @app.delete("/jobs/{job_id}")
+    def cancel_job(job_id: str) -> dict[str, Any]:
+        job = find(job_id)
+        jobs.cancel(job)
+        return {**job.status(jobs.position(job)), **urls(job)}
+
     @app.get("/jobs/{job_id}/result")
     def job_result(job_id: str, format: str = "npz", sample: int = 0) -> Response:
         return result_response(find(job_id), format, sample)
@@ -180,7 +191,9 @@ def create_app(runner: Runner, settings: ServeSettings | None = None, *, info: d
             left = deadline - asyncio.get_running_loop().time()
             if left <= 0:
                 raise HTTPException(504, f"job {job.id} is still {job.state}; follow it at {urls(job)['events']}")
-            version = await asyncio.to_thread(jobs.wait, job, version, min(left, 5.0))
+            if await http.is_disconnected():  # nobody is waiting for it: free the worker
+                jobs.cancel(job)
+            version = await asyncio.to_thread(jobs.wait, job, version, min(left, 0.5))
         return result_response(job, format, sample)
 
     return LocalGuard(app, allowed_hosts=settings.allowed_hosts, max_body=settings.max_body)

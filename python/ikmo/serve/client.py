@@ -29,9 +29,9 @@ class ServeClient:
         self.url = url.rstrip("/")
         self.timeout = timeout
 
-    def _open(self, path: str, body: dict[str, Any] | None = None, timeout: float | None = None) -> Any:
+    def _open(self, path: str, body: dict[str, Any] | None = None, timeout: float | None = None, method: str | None = None) -> Any:
         data = None if body is None else json.dumps(body).encode()
-        request = urllib.request.Request(self.url + path, data=data, method="GET" if data is None else "POST")
+        request = urllib.request.Request(self.url + path, data=data, method=method or ("GET" if data is None else "POST"))
         if data is not None:
             request.add_header("Content-Type", "application/json")
         try:
@@ -47,9 +47,13 @@ class ServeClient:
             reason = getattr(e, "reason", e)
             raise ServerError(f"{self.url}: no ikmo server answers ({reason}); start one with `ikmo serve`") from None
 
-    def _json(self, path: str, body: dict[str, Any] | None = None) -> dict[str, Any]:
-        with self._open(path, body) as response:
+    def _json(self, path: str, body: dict[str, Any] | None = None, method: str | None = None) -> dict[str, Any]:
+        with self._open(path, body, method=method) as response:
             return json.loads(response.read())
+
+    def cancel(self, job_id: str) -> dict[str, Any]:
+        """Cancel a job (``DELETE /jobs/{id}``); its status after."""
+        return self._json(f"/jobs/{job_id}", method="DELETE")
 
     def health(self) -> dict[str, Any]:
         return self._json("/health")
@@ -59,7 +63,7 @@ class ServeClient:
         return self._json("/jobs", {"spec": spec, **options})
 
     def events(self, job_id: str) -> Iterator[tuple[str, dict[str, Any]]]:
-        """The job's server-sent events as ``(event, status)`` until it is done or failed."""
+        """The job's server-sent events as ``(event, status)`` until it is done, failed or cancelled."""
         with self._open(f"/jobs/{job_id}/events", timeout=max(self.timeout, 60.0)) as response:
             event, data = "message", ""
             for raw in response:
@@ -70,7 +74,7 @@ class ServeClient:
                     data += line[5:].strip()
                 elif line == "" and data:
                     yield event, json.loads(data)
-                    if event in ("done", "failed"):
+                    if event in ("done", "failed", "cancelled"):
                         return
                     event, data = "message", ""
 
@@ -93,6 +97,8 @@ class ServeClient:
                 progress(status)
             if event == "failed":
                 raise ServerError(f"{self.url}: generation failed: {status.get('error', 'unknown error')}")
+            if event == "cancelled":
+                raise ServerError(f"{self.url}: job {job['id']} was cancelled")
         if final.get("state") != "done":
             raise ServerError(f"{self.url}: the progress stream of job {job['id']} ended while it was {final.get('state')}")
         return self.result(job["id"], int(options.get("samples", 1)))

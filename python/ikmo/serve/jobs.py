@@ -24,6 +24,11 @@ from ikmo.errors import IkmoError
 Work = Callable[[Callable[[int, int], None]], Any]
 
 
+class JobCancelledError(Exception):
+    """Raised inside a job's work by its progress report once the job is cancelled: the
+    sampler stops at its next step and the worker moves on."""
+
+
 class QueueFullError(IkmoError):
     """Every waiting place is taken; ``retry_after`` is an estimate in whole seconds."""
 
@@ -38,7 +43,7 @@ class Job:
 
     id: str
     work: Work
-    state: str = "queued"  # queued → running → done | failed
+    state: str = "queued"  # queued → running → done | failed | cancelled (a queued job may be cancelled at once)
     step: int = 0
     steps: int = 0
     result: Any = None
@@ -48,10 +53,11 @@ class Job:
     started: float | None = None
     finished: float | None = None
     version: int = 0
+    cancel_requested: bool = False
 
     @property
     def done(self) -> bool:
-        return self.state in ("done", "failed")
+        return self.state in ("done", "failed", "cancelled")
 
     def status(self, position: int | None = None) -> dict[str, Any]:
         """What ``GET /jobs/{id}`` and the progress stream report."""
@@ -119,6 +125,19 @@ class JobQueue:
                     ahead += 1
             return ahead if job.state == "queued" else 0
 
+    def cancel(self, job: Job) -> None:
+        """Cancel ``job``: a waiting one at once (its place is free again), a running one at
+        its next progress report (the sampler's next step); a finished one stays as it is."""
+        with self._changed:
+            if job.state == "queued":
+                job.state, job.finished = "cancelled", time.time()
+            elif job.state == "running":
+                job.cancel_requested = True
+            else:
+                return
+            job.version += 1
+            self._changed.notify_all()
+
     def wait(self, job: Job, version: int, timeout: float) -> int:
         """Block until ``job`` changes past ``version`` or ``timeout`` passes; its version."""
         with self._changed:
@@ -149,13 +168,20 @@ class JobQueue:
 
     def _run(self) -> None:
         while (job := self._waiting.get()) is not None:
+            with self._lock:
+                if job.state != "queued":  # cancelled while it waited
+                    continue
             self._update(job, state="running", started=time.time())
 
             def report(step: int, steps: int, job: Job = job) -> None:
+                if job.cancel_requested:
+                    raise JobCancelledError(job.id)
                 self._update(job, step=step, steps=steps)
 
             try:
                 result = job.work(report)
+            except JobCancelledError:
+                self._update(job, state="cancelled", finished=time.time())
             except (IkmoError, ValueError, FileNotFoundError) as e:  # the request's fault
                 self._update(job, state="failed", error=str(e), error_kind="input", finished=time.time())
             except Exception as e:  # never let one request stop the worker

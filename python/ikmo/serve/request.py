@@ -6,10 +6,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from ikmo.errors import SpecError
 from ikmo.pipeline import GenerationOptions
+from ikmo.schedules import DEFAULT_SCHEDULE, SCHEDULES, get_schedule
 from ikmo.spec import MotionSpec
 
 MAX_SAMPLES = 16  # motions per request: a bigger batch would hold the queue for minutes
@@ -49,7 +50,8 @@ class GenerateRequest(BaseModel):
     spec: dict[str, Any]
     samples: int = Field(1, ge=1, le=MAX_SAMPLES, description="motions; sample i has seed seed + i")
     seed: int = Field(0, ge=0, lt=2**63)
-    steps: int | None = Field(GenerationOptions.steps, ge=1, le=1000, description="sampler steps; null: the full chain")
+    schedule: str = Field(DEFAULT_SCHEDULE, description=f"named schedule: {', '.join(SCHEDULES)}")
+    steps: int | None = Field(None, ge=1, le=1000, description="sampler steps; null: the schedule's (1000: the full chain)")
     guidance_scale: float = Field(2.5, ge=0.0, le=20.0)
     tau: float | None = Field(None, gt=0.0, le=1000.0, description="Motion Optimization strength")
     controlnet: bool = True
@@ -57,6 +59,11 @@ class GenerateRequest(BaseModel):
     foot_plant: bool = True
     foot_cleanup: bool = True
     images: list[ImageKeyframe] = Field(default_factory=list, max_length=MAX_IMAGES, description="keyframes from photos")
+
+    @field_validator("schedule")
+    @classmethod
+    def _known_schedule(cls, name: str) -> str:
+        return get_schedule(name).name
 
     @classmethod
     def parse(cls, body: Any) -> tuple[GenerateRequest, MotionSpec]:
@@ -95,6 +102,6 @@ class GenerateRequest(BaseModel):
         opts = options_from_flags(
             steps=self.steps, guidance_scale=self.guidance_scale, seed=self.seed, controlnet=self.controlnet,
             optimization=self.optimization, tau=self.tau, progress=False, foot_plant=self.foot_plant,
-            foot_cleanup=self.foot_cleanup,
+            foot_cleanup=self.foot_cleanup, schedule=self.schedule,
         )
         return replace(opts, callback=callback)

@@ -22,7 +22,10 @@ pub(super) fn d_rotate_da(cos: f32, sin: f32, v: [f32; 3]) -> [f32; 3] {
 
 /// Back-propagates `g = ∂L/∂joints` (`[T * J]`) through `recover_from_ric`, adding `∂L/∂x`
 /// into `dx` (`[T, width]`); `x` is `[T, width]` as in [`forward`]; `heading` (`[T]`) is
-/// scratch.
+/// scratch. With `rows`, only the frames it marks may have a gradient on joints past the
+/// pelvis (the others' are zero and skipped: adding them changes no bit).
+// The reverse pass's inputs, outputs and scratch as plain slices, as the forward pass keeps them.
+#[allow(clippy::too_many_arguments)]
 pub(super) fn backward(
     x: &[f32],
     width: usize,
@@ -31,6 +34,7 @@ pub(super) fn backward(
     g: &[[f32; 3]],
     heading: &mut [f32],
     dx: &mut [f32],
+    rows: Option<&[bool]>,
 ) {
     let frames = fwd.rot.len();
     let row = |t: usize| &x[t * width..(t + 1) * width];
@@ -43,7 +47,12 @@ pub(super) fn backward(
         let mut da = 0.0f32;
         let (mut gx, mut gz) = (gt[0][0], gt[0][2]);
         dxt[3] += gt[0][1];
-        for ((&gj, v), d) in gt[1..]
+        let local = if rows.is_some_and(|m| !m[t]) {
+            1
+        } else {
+            n_joints
+        };
+        for ((&gj, v), d) in gt[1..local]
             .iter()
             .zip(r[4..].chunks_exact(3))
             .zip(dxt[4..].chunks_exact_mut(3))

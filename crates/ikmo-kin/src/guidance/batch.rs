@@ -5,7 +5,7 @@ use ndarray::{Array3, ArrayView1, ArrayView3, Axis};
 use rayon::prelude::*;
 
 use super::backward::backward;
-use super::forward::{denormalise_into, forward, Forward};
+use super::forward::{denormalise_into, forward, Forward, ROOT_DIMS};
 use super::loss::{FeatureGrad, LossFn, Terms};
 use crate::error::Result;
 use crate::skeleton::Skeleton;
@@ -44,17 +44,40 @@ impl Workspace {
 }
 
 /// Loss terms of the de-normalised sequence in `ws.x` (`[T, used]`), with `∂L/∂x` left in
-/// `ws.dx` (`[T, used]`; the other dims of the features get no gradient).
+/// `ws.dx` (`[T, used]`; the other dims of the features get no gradient). With `rows` (the
+/// frames whose joints past the pelvis the loss reads), only those frames' joints are
+/// recovered and back-propagated, and elsewhere only the pelvis gradient and the root dims
+/// are cleared: the rest stays zero from [`Workspace::new`], as the loss writes no more.
 pub(super) fn sequence_grad(
     b: usize,
     ws: &mut Workspace,
     used: usize,
     n_joints: usize,
     loss: &impl LossFn,
+    rows: Option<&[bool]>,
 ) -> Terms {
-    forward(&ws.x, used, n_joints, &mut ws.fwd);
-    ws.g.fill([0.0; 3]);
-    ws.dx.fill(0.0);
+    forward(&ws.x, used, n_joints, &mut ws.fwd, rows);
+    match rows {
+        None => {
+            ws.g.fill([0.0; 3]);
+            ws.dx.fill(0.0);
+        }
+        Some(m) => {
+            for ((&row, g), dx) in m
+                .iter()
+                .zip(ws.g.chunks_exact_mut(n_joints))
+                .zip(ws.dx.chunks_exact_mut(used))
+            {
+                let (g, dx) = if row {
+                    (g, dx)
+                } else {
+                    (&mut g[..1], &mut dx[..ROOT_DIMS])
+                };
+                g.fill([0.0; 3]);
+                dx.fill(0.0);
+            }
+        }
+    }
     let mut direct = FeatureGrad {
         x: &ws.x,
         dx: &mut ws.dx,
@@ -69,6 +92,7 @@ pub(super) fn sequence_grad(
         &ws.g,
         &mut ws.heading,
         &mut ws.dx,
+        rows,
     );
     terms
 }
@@ -98,8 +122,8 @@ pub(super) fn batched(
         .map_init(
             || Workspace::new(frames, used, n_joints),
             |ws, (b, (gz, zb))| -> Result<Terms> {
-                denormalise_into(b, zb, &mean_used, &std_used, &mut ws.x)?;
-                let terms = sequence_grad(b, ws, used, n_joints, &loss);
+                denormalise_into(b, zb, &mean_used, &std_used, &mut ws.x, None)?;
+                let terms = sequence_grad(b, ws, used, n_joints, &loss, None);
                 for (row, dxt) in gz.chunks_exact_mut(dim).zip(ws.dx.chunks_exact(used)) {
                     for ((o, &g), &s) in row.iter_mut().zip(dxt).zip(&std_used) {
                         *o = g * s;

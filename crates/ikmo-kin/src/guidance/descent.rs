@@ -4,7 +4,7 @@ use ndarray::{Array1, ArrayView1, ArrayView3, ArrayView4, ArrayViewMut3, Axis};
 use rayon::prelude::*;
 
 use super::batch::{sequence_grad, Workspace};
-use super::forward::{denormalise_into, Forward};
+use super::forward::{denormalise_into, Forward, ROOT_DIMS};
 use super::loss::{ikmo_loss, joints_loss, FeatureGrad, Terms};
 use super::smoothing::TemporalSmoothing;
 use super::{check_controls, check_joint_targets, check_stats, sequence_of, Controls};
@@ -32,7 +32,7 @@ impl Objective<'_> {
     /// Whether frame `t` of sequence `b` carries any control, and one on the joints' positions
     /// (a keyframe pose or a joint-path target; for the joint objective, a target for any
     /// joint but the pelvis).
-    fn frame_controls(&self, b: usize, t: usize) -> (bool, bool) {
+    pub(super) fn frame_controls(&self, b: usize, t: usize) -> (bool, bool) {
         match self {
             Objective::Ikmo(c) => {
                 // A joint-path target moves its joint's position dims as a keyframe does.
@@ -142,14 +142,21 @@ pub fn descend(
             let precondition = precondition
                 .as_ref()
                 .map(|p| p.as_slice().expect("sequence_of gives row-major arrays"));
-            let smoothing = (descent.smooth_frames > 0.0).then(|| {
-                let (controlled, keyframes): (Vec<bool>, Vec<bool>) =
-                    (0..frames).map(|t| objective.frame_controls(b, t)).unzip();
-                TemporalSmoothing::new(descent.smooth_frames, &controlled, &keyframes)
-            });
+            let (controlled, keyframes): (Vec<bool>, Vec<bool>) =
+                (0..frames).map(|t| objective.frame_controls(b, t)).unzip();
+            let smoothing = (descent.smooth_frames > 0.0)
+                .then(|| TemporalSmoothing::new(descent.smooth_frames, &controlled, &keyframes));
+            // Sparse passes: only the keyframes' joints feed the loss past the pelvis, and only
+            // the frames in the smoothing's reach of one get a joint-position update. Every
+            // skipped term is zero, so the iterates are those of the dense passes.
+            let reached = smoothing
+                .as_ref()
+                .map_or_else(|| keyframes.clone(), TemporalSmoothing::local_support);
             for i in 0..descent.iters {
-                denormalise_into(b, zb.view(), &mean_used, &std_used, &mut ws.x)?;
-                terms = sequence_grad(b, &mut ws, used, n_joints, &loss);
+                // The first pass reads (and checks) every position dim; later ones what changed.
+                let rows = (i > 0).then_some(keyframes.as_slice());
+                denormalise_into(b, zb.view(), &mean_used, &std_used, &mut ws.x, rows)?;
+                terms = sequence_grad(b, &mut ws, used, n_joints, &loss, Some(&keyframes));
                 // As numpy computes `step * (1 - i/iters)`: the factor in f64, rounded once.
                 let factor = if descent.anneal {
                     (1.0 - i as f64 / descent.iters as f64) as f32
@@ -158,16 +165,17 @@ pub fn descend(
                 };
                 let k = descent.step[b] * factor;
                 let dx = &mut ws.dx;
-                match precondition {
-                    Some(p) => {
-                        for (dxt, pt) in dx.chunks_exact_mut(used).zip(p.chunks_exact(dim)) {
+                for (t, dxt) in dx.chunks_exact_mut(used).enumerate() {
+                    let width = if keyframes[t] { used } else { ROOT_DIMS };
+                    let dxt = &mut dxt[..width];
+                    match precondition {
+                        Some(p) => {
+                            let pt = &p[t * dim..t * dim + width];
                             for ((g, &s), &q) in dxt.iter_mut().zip(&std_used).zip(pt) {
                                 *g = *g * s * q;
                             }
                         }
-                    }
-                    None => {
-                        for dxt in dx.chunks_exact_mut(used) {
+                        None => {
                             for (g, &s) in dxt.iter_mut().zip(&std_used) {
                                 *g *= s;
                             }
@@ -176,16 +184,38 @@ pub fn descend(
                 }
                 let update = match &smoothing {
                     Some(sm) => {
-                        sm.apply(dx, used, &mut smoothed);
+                        sm.apply(dx, used, &mut smoothed, Some(&reached));
                         &smoothed
                     }
                     None => &*dx,
                 };
-                for (mut row, ut) in zb.outer_iter_mut().zip(update.chunks_exact(used)) {
-                    for (o, &u) in row.iter_mut().zip(ut) {
+                let step_row = |row: &mut [f32], u: &[f32]| {
+                    for (o, &u) in row.iter_mut().zip(u) {
                         *o -= k * u;
                     }
+                };
+                let rows = update.chunks_exact(used).zip(&reached);
+                match zb.as_slice_mut() {
+                    // Row-major (what the bindings pass): plain slices, no view per row.
+                    Some(zs) => {
+                        for (row, (ut, &moved)) in zs.chunks_exact_mut(dim).zip(rows) {
+                            let width = if moved { used } else { ROOT_DIMS };
+                            step_row(&mut row[..width], &ut[..width]);
+                        }
+                    }
+                    None => {
+                        for (mut row, (ut, &moved)) in zb.outer_iter_mut().zip(rows) {
+                            let width = if moved { used } else { ROOT_DIMS };
+                            row.iter_mut()
+                                .zip(&ut[..width])
+                                .for_each(|(o, &u)| *o -= k * u);
+                        }
+                    }
                 }
+            }
+            if descent.iters > 0 {
+                // The skipped dims moved too: a step that overflowed them is caught here.
+                denormalise_into(b, zb.view(), &mean_used, &std_used, &mut ws.x, None)?;
             }
             Ok(terms)
         })

@@ -64,8 +64,20 @@ impl TemporalSmoothing {
         }
     }
 
-    /// Smooths `u` (`[T, width]` row-major) along time into `out`.
-    pub fn apply(&self, u: &[f32], width: usize, out: &mut [f32]) {
+    /// Which frames' joint positions get an update: the keyframes and the frames within
+    /// reach of one (every other frame's sources have weight 0).
+    #[must_use]
+    pub fn local_support(&self) -> Vec<bool> {
+        self.local
+            .iter()
+            .map(|&[(_, wa), (_, wb)]| wa != 0.0 || wb != 0.0)
+            .collect()
+    }
+
+    /// Smooths `u` (`[T, width]` row-major) along time into `out`. With `rows` (a superset
+    /// of [`Self::local_support`]), the frames it does not mark get only their root dims:
+    /// their joint positions' update is zero.
+    pub fn apply(&self, u: &[f32], width: usize, out: &mut [f32], rows: Option<&[bool]>) {
         let row = |t: usize| &u[t * width..(t + 1) * width];
         for ((t, dst), (height, local)) in out
             .chunks_exact_mut(width)
@@ -75,6 +87,9 @@ impl TemporalSmoothing {
             dst[..ROOT_VELOCITY_DIMS].copy_from_slice(&row(t)[..ROOT_VELOCITY_DIMS]);
             let [(a, wa), (b, wb)] = *height;
             dst[ROOT_HEIGHT_DIM] = wa * row(a)[ROOT_HEIGHT_DIM] + wb * row(b)[ROOT_HEIGHT_DIM];
+            if rows.is_some_and(|m| !m[t]) {
+                continue;
+            }
             let [(a, wa), (b, wb)] = *local;
             let (ua, ub) = (
                 &row(a)[ROOT_HEIGHT_DIM + 1..],
@@ -100,14 +115,14 @@ mod tests {
         // Every frame controlled: nothing is mixed, the update passes through.
         let all = vec![true; frames];
         let mut out = vec![0.0; frames * width];
-        TemporalSmoothing::new(3.0, &all, &all).apply(&u, width, &mut out);
+        TemporalSmoothing::new(3.0, &all, &all).apply(&u, width, &mut out, None);
         assert_eq!(out, u);
         // One keyframe at frame 10 with an update there only: it keeps it, and the frames
         // around it follow with the Gaussian's weight.
         let mut lone = vec![0.0; frames * width];
         lone[10 * width..11 * width].copy_from_slice(&[0.1, 0.2, 0.3, 1.0, 2.0, -1.0]);
         let marked: Vec<bool> = (0..frames).map(|t| t == 10).collect();
-        TemporalSmoothing::new(3.0, &marked, &marked).apply(&lone, width, &mut out);
+        TemporalSmoothing::new(3.0, &marked, &marked).apply(&lone, width, &mut out, None);
         assert_eq!(&out[10 * width..11 * width], &lone[10 * width..11 * width]);
         let w = (-4.0f32 / 18.0).exp();
         for (k, &v) in out[12 * width + ROOT_HEIGHT_DIM..13 * width]
@@ -123,7 +138,7 @@ mod tests {
         // Between two keyframes (10 and 14) a frame interpolates their updates linearly,
         // each side damped by its Gaussian weight; frames beyond reach of both stay still.
         let marked: Vec<bool> = (0..frames).map(|t| t == 10 || t == 14).collect();
-        TemporalSmoothing::new(3.0, &marked, &marked).apply(&u, width, &mut out);
+        TemporalSmoothing::new(3.0, &marked, &marked).apply(&u, width, &mut out, None);
         let g = |d: f32| (-d * d / 18.0).exp();
         for k in ROOT_HEIGHT_DIM..width {
             let expected = g(1.0) * 0.75 * u[10 * width + k] + g(3.0) * 0.25 * u[14 * width + k];

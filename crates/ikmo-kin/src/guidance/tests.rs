@@ -529,7 +529,10 @@ fn path_terms_of(
 fn joint_paths_gradient_matches_finite_differences_with_the_body_frame_held() {
     let (b, t) = (2, 12);
     let inputs = Inputs::random(b, t, 21, |(bi, ti)| ti == 4 + bi);
-    let (world, body) = path_targets(b, t);
+    let (mut world, mut body) = path_targets(b, t);
+    for paths in [&mut world, &mut body] {
+        paths.mask.slice_mut(ndarray::s![.., 6.., ..]).fill(false); // paths on the first frames only
+    }
     let c = Controls {
         world_paths: Some(world.view()),
         body_paths: Some(body.view()),
@@ -640,4 +643,106 @@ fn a_body_path_on_the_pelvis_is_refused_and_a_nan_target_is_named() {
         .unwrap_err()
         .to_string();
     assert!(err.contains("body_paths"), "{err}");
+}
+
+/// The dense reference of one smoothed descent: the gradient of every frame from
+/// [`guidance_loss_grad`], preconditioned, smoothed over all frames and applied to all dims.
+fn dense_smoothed_loop(
+    z0: &Array3<f32>,
+    c: &Controls,
+    pre: &Array3<f32>,
+    step: f32,
+    iters: usize,
+    sigma: f32,
+) -> Array3<f32> {
+    let (b, t, d) = z0.dim();
+    let (mean, std) = (
+        Array1::<f32>::from_elem(263, 0.1),
+        Array1::<f32>::from_elem(263, 0.5),
+    );
+    let objective = Objective::Ikmo(*c);
+    let mut z = z0.clone();
+    for _ in 0..iters {
+        let out = guidance_loss_grad(z.view(), mean.view(), std.view(), c, &HUMANML3D).unwrap();
+        for bi in 0..b {
+            let (controlled, keyframes): (Vec<bool>, Vec<bool>) =
+                (0..t).map(|ti| objective.frame_controls(bi, ti)).unzip();
+            let used = HUMANML3D.layout().position_dims();
+            let mut u = vec![0.0f32; t * used];
+            for ti in 0..t {
+                for k in 0..used {
+                    u[ti * used + k] = out.grad[[bi, ti, k]] * pre[[bi, ti, k]];
+                }
+            }
+            let mut smoothed = vec![0.0f32; t * used];
+            TemporalSmoothing::new(sigma, &controlled, &keyframes).apply(
+                &u,
+                used,
+                &mut smoothed,
+                None,
+            );
+            for ti in 0..t {
+                for k in 0..used.min(d) {
+                    z[[bi, ti, k]] -= step * smoothed[ti * used + k];
+                }
+            }
+        }
+    }
+    z
+}
+
+#[test]
+fn the_sparse_smoothed_descent_takes_the_dense_steps_bit_for_bit() {
+    // Sparse keyframes (most frames carry only a trajectory point or nothing), a joint mask
+    // and joint paths: every pass the fused descent skips must have been a zero.
+    let (b, t) = (2, 40);
+    let inputs = Inputs::random(b, t, 11, |(bi, ti)| ti == 9 + bi || ti == 27);
+    let joint_mask = sparse_joint_mask(b, t);
+    let (mut world, mut body) = path_targets(b, t);
+    for paths in [&mut world, &mut body] {
+        paths.mask.slice_mut(ndarray::s![.., 6.., ..]).fill(false); // paths on the first frames only
+    }
+    let c = Controls {
+        world_paths: Some(world.view()),
+        body_paths: Some(body.view()),
+        ..inputs.controls(Some(&joint_mask))
+    };
+    let pre = random((b, t, 263), 12).mapv(|v| v + 1.0);
+    let (step, iters, sigma) = (0.05f32, 5, 3.0f32);
+    let dense = dense_smoothed_loop(&inputs.z, &c, &pre, step, iters, sigma);
+    let mut fused = inputs.z.clone();
+    let steps = Array1::from_elem(b, step);
+    let descent = Descent {
+        step: steps.view(),
+        precondition: Some(pre.view()),
+        iters,
+        anneal: false,
+        smooth_frames: sigma,
+    };
+    let (mean, std) = (
+        Array1::<f32>::from_elem(263, 0.1),
+        Array1::<f32>::from_elem(263, 0.5),
+    );
+    descend(
+        fused.view_mut(),
+        mean.view(),
+        std.view(),
+        &Objective::Ikmo(c),
+        &HUMANML3D,
+        &descent,
+    )
+    .unwrap();
+    let differ = fused
+        .iter()
+        .zip(&dense)
+        .filter(|(a, d)| a.to_bits() != d.to_bits() && a != d)
+        .count();
+    assert_eq!(differ, 0, "{differ} values differ from the dense loop");
+    let moved_far = (0..t)
+        .filter(|&ti| fused[[0, ti, 40]] != inputs.z[[0, ti, 40]])
+        .count();
+    assert!(
+        moved_far > 2 && moved_far < t,
+        "joint dims moved on {moved_far} of {t} frames: expected the keyframes' reach only"
+    );
 }

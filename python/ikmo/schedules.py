@@ -1,0 +1,64 @@
+"""Named sampling schedules: how many denoiser calls and how much Motion Optimization a
+motion gets. ``ikmo generate``, ``ikmo serve``, the Blender add-on and the evaluation's default
+protocol all take :data:`DEFAULT_SCHEDULE`; ``full`` is the previous default, kept as the
+reference the fast one is judged against (``benchmarks/speed.py``, ``ikmo eval --schedule``).
+
+Both run the same Motion Optimization iterations in the same places (``GuidanceConfig.iterations``
+gives every sampler the iterations of the original steps it spans), so fewer sampler steps do
+not weaken the guidance. ``fast`` leaves out the refinement's retries: on the evaluation's
+held-out controls they never ran (the quick protocol's numbers were identical with and without
+them), while on a hard request they cost up to six more rounds of 5 000 iterations for a
+pelvis the finishing stage pins to its trajectory anyway (``ikmo.finish.pin_pelvis``).
+
+Why 8 steps (the default protocol, 80 motions × 3 levels × 3 seeds, against ``full``; numbers
+in docs/benchmarks.md): no metric's point difference is worse than its margin at 8 or at 10
+steps, and none is found worse; 8 steps are 1.2× faster than 10, which makes the ≥ 8× over
+``full`` that 10 steps (≈ 7×) miss.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # torch is imported with the sampler, not with the command line's options
+    from ikmo.diffusion.guidance import GuidanceConfig
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """One named schedule: sampler steps and the Motion Optimization settings it overrides."""
+
+    name: str
+    steps: int
+    guidance: dict[str, Any] = field(default_factory=dict)  # GuidanceConfig overrides
+    summary: str = ""
+
+    def guidance_config(self, **overrides: Any) -> GuidanceConfig:
+        """This schedule's Motion Optimization settings, with ``overrides`` (e.g. ``tau``) on top."""
+        from ikmo.diffusion.guidance import GuidanceConfig
+
+        return replace(GuidanceConfig(**self.guidance), **overrides)
+
+
+SCHEDULES: dict[str, Schedule] = {
+    "fast": Schedule("fast", 8, {"retry_rounds": 0}, "8 sampler steps, no refinement retries (the default)"),
+    "full": Schedule("full", 100, {}, "100 sampler steps, refinement retries (the previous default)"),
+}
+DEFAULT_SCHEDULE = "fast"
+
+
+def schedule_help() -> str:
+    """The schedules for a command's ``--schedule`` help."""
+    return "; ".join(f"{s.name}: {s.summary}" for s in SCHEDULES.values())
+
+
+def get_schedule(name: str | None) -> Schedule:
+    """The schedule called ``name`` (None: the default); a clear error for an unknown name."""
+    key = DEFAULT_SCHEDULE if name is None else name
+    if key not in SCHEDULES:
+        raise ValueError(f"schedule: expected one of {', '.join(SCHEDULES)}, got {name!r}")
+    return SCHEDULES[key]
+
+
+__all__ = ["DEFAULT_SCHEDULE", "SCHEDULES", "Schedule", "get_schedule", "schedule_help"]
