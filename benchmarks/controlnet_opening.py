@@ -11,7 +11,11 @@ alone starts at zero); ``frozen``: the copy of the denoiser's encoder is not tra
 shipped model was trained, by mistake); ``lr10``: 10× the learning rate; ``pos``: the position
 loss on the predicted x0 (``traj_loss`` and ``pose_loss`` 1.0, train/control_loss.py); ``vel``: the
 Trajectory Encoder also reads the path's velocity (``traj_velocity``); ``root20``: the feature MSE
-weights the root's dims 20× (``root_loss_weight``).
+weights the root's dims 20× (``root_loss_weight``); ``hint``: a third encoder reads the controls
+as the features they decide (``feature_hint``, ikmo/control_hints.py); ``skip``: that and a
+zero-initialised head correcting the output directly (``output_skip``); ``gate``: the hints and
+the output gate blending the output towards them (``output_gate``); ``hlr20``: the output
+heads learn at 20× the rate (``head_lr_mult``).
 """
 
 from __future__ import annotations
@@ -39,9 +43,10 @@ def run(variant: str, args: argparse.Namespace, root: Path) -> list[dict[str, st
         steps=args.steps, batch_size=args.batch_size, log_every=args.log_every, save_every=args.steps, warmup=args.warmup,
         lr=0.0002 * (10 if "lr10" in words else 1), num_workers=0, diagnostics=True, bf16=args.bf16,
         traj_loss=1.0 if "pos" in words else 0.0, pose_loss=1.0 if "pos" in words else 0.0,
-        root_loss_weight=20.0 if "root20" in words else 1.0,
+        root_loss_weight=20.0 if "root20" in words else 1.0, head_lr_mult=20.0 if "hlr20" in words else 1.0,
         control={"mode": "dual", "pose_rotation_deg": 15.0, "encoder_init": init, "train_copy": "frozen" not in words,
-                 "traj_velocity": "vel" in words},
+                 "traj_velocity": "vel" in words, "feature_hint": bool({"hint", "skip", "gate"} & set(words)),
+                 "output_skip": "skip" in words, "output_gate": "gate" in words},
     )  # fmt: skip
     train(cfg, progress=True)
     with open(root / variant / "log.csv") as f:

@@ -54,17 +54,70 @@ def test_too_many_frames_is_an_error(tiny) -> None:
         tiny(x, torch.zeros(1, dtype=torch.long), torch.zeros(1, 384), torch.ones(1, 197, dtype=torch.bool))
 
 
-@pytest.mark.parametrize("mode", ["dual", "single"])
-def test_fresh_controlnet_leaves_the_base_unchanged(tiny, mode: str) -> None:
-    net = MotionControlNet.from_denoiser(tiny, ControlConfig(mode=mode), 22).eval()
+VARIANTS = {
+    "dual": ControlConfig(),
+    "single": ControlConfig(mode="single"),
+    "hint": ControlConfig(feature_hint=True, encoder_init="default"),
+    "skip": ControlConfig(feature_hint=True, output_skip=True, encoder_init="default"),
+    "gate": ControlConfig(feature_hint=True, output_gate=True, encoder_init="default"),
+}
+
+
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+def test_fresh_controlnet_leaves_the_base_unchanged(tiny, variant: str) -> None:
+    cfg = VARIANTS[variant]
+    net = MotionControlNet.from_denoiser(tiny, cfg, 22).eval()
     x, t, text, mask = _batch()
     joints = torch.randn(3, 20, 22, 3)
     controls = sample_training_controls(joints, mask.sum(1), ControlConfig(), torch.Generator().manual_seed(0))
-    inputs = encoder_inputs(controls, HUMANML3D, ControlConfig(mode=mode))
+    inputs = encoder_inputs(controls, HUMANML3D, cfg, (torch.zeros(263), torch.ones(263)))
     residuals = net(x, t, text, mask, inputs)
-    assert len(residuals) == len(tiny.layers)
-    assert all(r.abs().max() == 0 for r in residuals)
+    staged = cfg.output_skip or cfg.output_gate
+    assert len(residuals) == len(tiny.layers) + staged  # the output stage comes last
+    assert all(r.abs().max() == 0 for r in residuals[: len(tiny.layers)])
     assert torch.equal(tiny(x, t, text, mask, residuals=residuals), tiny(x, t, text, mask))
+    if staged:  # ... and it acts on the output, not on a layer
+        residuals[-1] = torch.ones_like(x)
+        torch.testing.assert_close(tiny(x, t, text, mask, residuals=residuals), tiny(x, t, text, mask) + 1)
+
+
+def test_the_output_gate_moves_the_root_features_together_to_the_hint(tiny) -> None:
+    """Opened fully, the gate puts the root's four features (and a keyframe's ric) at the hint's:
+    the pelvis then walks the given path exactly, whatever the denoiser predicted."""
+    from ikmo.control_hints import hint_parts
+
+    cfg = VARIANTS["gate"]
+    net = MotionControlNet.from_denoiser(tiny, cfg, 22).eval()
+    with torch.no_grad():
+        net.gate.linear.bias.fill_(5.0)  # clamped to 1
+    x, t, text, mask = _batch(2)
+    joints = torch.randn(2, 20, 22, 3)
+    traj_mask = torch.ones(2, 20, dtype=torch.bool)
+    traj_mask[1] = False  # no trajectory: the root stays the model's
+    keys = torch.zeros(2, 20, dtype=torch.bool)
+    keys[0, 5] = True
+    controls = Controls(joints[:, :, 0] * traj_mask[..., None], traj_mask, joints * keys[..., None, None], keys)
+    inputs = encoder_inputs(controls, HUMANML3D, cfg, (torch.zeros(263), torch.ones(263)))
+    out = tiny(x, t, text, mask, residuals=net(x, t, text, mask, inputs))
+    plain = tiny(x, t, text, mask)
+    hint = hint_parts(inputs["feature_hint"], 22)
+    torch.testing.assert_close(out[0, :, :4], hint["root"][0])
+    torch.testing.assert_close(out[1, :, :4], plain[1, :, :4])
+    torch.testing.assert_close(out[0, 5, 4:67], hint["ric"][0, 5])
+    torch.testing.assert_close(out[0, 6, 4:67], plain[0, 6, 4:67])
+    torch.testing.assert_close(out[..., 67:], plain[..., 67:])
+
+
+def test_feature_hints_need_the_stats_and_the_dual_mode() -> None:
+    controls = Controls.empty(1, 10)
+    with pytest.raises(ValueError, match="stats"):
+        encoder_inputs(controls, HUMANML3D, ControlConfig(feature_hint=True))
+    with pytest.raises(ValueError, match="need feature_hint"):
+        ControlConfig(output_skip=True)
+    with pytest.raises(ValueError, match="need feature_hint"):
+        ControlConfig(output_gate=True)
+    with pytest.raises(ValueError, match="dual"):
+        ControlConfig(mode="single", feature_hint=True)
 
 
 def test_controlnet_copies_the_base_weights(tiny) -> None:
@@ -128,3 +181,17 @@ def test_controls_validate_shapes_and_values() -> None:
     mask[0, 2] = True
     with pytest.raises(ValueError, match="NaN"):
         Controls(bad, mask, torch.zeros(1, 5, 22, 3), torch.zeros(1, 5))
+
+
+def test_a_closed_gate_still_learns(tiny) -> None:
+    """The gate starts at exactly 0 (a fresh ControlNet changes nothing) and still gets a gradient
+    there: a plain clamp has none at its bounds, and a gate that never moved was found so."""
+    cfg = VARIANTS["gate"]
+    net = MotionControlNet.from_denoiser(tiny, cfg, 22)
+    x, t, text, mask = _batch(2)
+    joints = torch.randn(2, 20, 22, 3)
+    controls = Controls(joints[:, :, 0], torch.ones(2, 20, dtype=torch.bool), joints, torch.ones(2, 20, dtype=torch.bool))
+    inputs = encoder_inputs(controls, HUMANML3D, cfg, (torch.zeros(263), torch.ones(263)))
+    out = tiny(x, t, text, mask, residuals=net(x, t, text, mask, inputs))
+    ((out - x) ** 2).mean().backward()
+    assert float(net.gate.linear.weight.grad.abs().sum()) > 0

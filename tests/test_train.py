@@ -207,3 +207,30 @@ def test_checkpoint_errors(dataset, tmp_path) -> None:
     cfg_path.write_text(json.dumps(cfg))
     with pytest.raises(CheckpointError, match="another architecture"):
         Checkpoint.load(base.final)
+
+
+def test_feature_hints_and_the_output_skip_train_load_and_generate(dataset, tmp_path) -> None:
+    """The model issue's ControlNet options end to end: trained (the zero outputs at their own
+    learning rate), saved, loaded back by the pipeline and sampled under a trajectory."""
+    from ikmo.control import Controls
+    from ikmo.pipeline import GenerationOptions, IKMoPipeline
+
+    base = train(_cfg(dataset, tmp_path / "base"), progress=False)
+    control = {"mode": "dual", "feature_hint": True, "output_skip": True, "encoder_init": "default"}
+    run = train(_cfg(dataset, tmp_path / "ctrl", task="control", base=str(base.final), steps=4, control=control,
+                     head_lr_mult=20.0), progress=False)  # fmt: skip
+    ckpt = Checkpoint.load(run.final)
+    assert ckpt.control_cfg.feature_hint and ckpt.control_cfg.output_skip
+    assert any(p.abs().sum() > 0 for p in ckpt.controlnet.skip.parameters())
+    pipe = IKMoPipeline.from_pretrained(run.final)
+    t = 40
+    traj = torch.zeros(1, t, 3)
+    traj[0, :, 2] = torch.linspace(0, 2, t)
+    traj[0, :, 1] = 0.9
+    mask = torch.zeros(1, t, dtype=torch.bool)
+    mask[0, ::8] = True
+    controls = Controls(traj * mask[..., None], mask, torch.zeros(1, t, 22, 3), torch.zeros(1, t, dtype=torch.bool))
+    out = pipe.generate(["a person walks forward"], [t], controls, GenerationOptions(steps=3, progress=False))
+    assert torch.isfinite(torch.as_tensor(out.joints)).all()
+    with pytest.raises(ConfigError, match="head_lr_mult"):
+        _cfg(dataset, tmp_path / "x", head_lr_mult=0.0)

@@ -9,7 +9,7 @@ batch_size: 32
 lr: 0.0002
 warmup: 200
 lr_schedule: cosine
-bf16: true
+bf16: auto  # native bfloat16 only (AMX, AVX512-BF16, CUDA); emulated it was 14x slower
 num_workers: 1
 save_every: 250
 log_every: 50

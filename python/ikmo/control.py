@@ -303,9 +303,13 @@ def interpolate_path(points: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Te
     return path * any_point[..., None].to(points.dtype), gap
 
 
-def encoder_inputs(controls: Controls, skeleton: Skeleton, cfg: ControlConfig) -> dict[str, torch.Tensor]:
+def encoder_inputs(
+    controls: Controls, skeleton: Skeleton, cfg: ControlConfig, stats: tuple[torch.Tensor, torch.Tensor] | None = None
+) -> dict[str, torch.Tensor]:
     """The ControlNet's inputs: per-frame ``traj_input [B,T,4]`` and ``pose_input [B,T,3J+1]``
-    (dual mode) or ``hint_input [B,T,4J]`` (single mode), zero where a frame is uncontrolled."""
+    (dual mode) or ``hint_input [B,T,4J]`` (single mode), zero where a frame is uncontrolled;
+    with ``cfg.feature_hint`` also ``feature_hint`` (``ikmo.control_hints``), which needs the
+    model's feature ``stats`` (mean, std)."""
     scale = skeleton.units_per_metre * cfg.traj_scale
     tm = controls.traj_mask.to(controls.traj.dtype)[..., None]
     pm = controls.pose_mask.to(controls.poses.dtype)
@@ -321,7 +325,14 @@ def encoder_inputs(controls: Controls, skeleton: Skeleton, cfg: ControlConfig) -
         local = (controls.poses - controls.poses[:, :, :1]) / skeleton.units_per_metre
         local = local * targets[..., None].to(local.dtype)
         pose = torch.cat([local.flatten(2), pm[..., None]], dim=-1)
-        return {"traj_input": traj, "pose_input": pose}
+        inputs = {"traj_input": traj, "pose_input": pose}
+        if cfg.feature_hint:
+            if stats is None:
+                raise ValueError("encoder_inputs: feature_hint needs the model's feature stats (mean, std)")
+            from ikmo.control_hints import feature_hints
+
+            inputs["feature_hint"] = feature_hints(controls, skeleton, *stats)
+        return inputs
     # Single mechanism: global positions of the pelvis (trajectory frames) and of the keyframe
     # joints, each with a per-joint validity flag.
     hint = controls.poses.clone()

@@ -225,7 +225,7 @@ class IKMoPipeline:
         use_controls = opts.use_controlnet and self.controlnet is not None
         control_inputs = None
         if use_controls:
-            control_inputs = {k: v.to(self.device) for k, v in encoder_inputs(controls, self.skeleton, self.ckpt.control_cfg).items()}
+            control_inputs = {k: v.to(self.device) for k, v in encoder_inputs(controls, self.skeleton, self.ckpt.control_cfg, (self.mean, self.std)).items()}
         has_targets = bool(controls.traj_mask.any() or controls.pose_mask.any() or controls.has_paths)
         guidance = self.guidance_config(opts)
         guide = None

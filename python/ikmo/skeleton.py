@@ -1,13 +1,15 @@
 """Skeleton tables of HumanML3D (22 joints) and KIT-ML (21 joints).
 
-The numbers live in Rust (``crates/ikmo-kin/src/skeleton.rs``); this module only reads them
-from the extension, so they are never typed twice.
+The numbers live in Rust (``crates/ikmo-kin/src/skeleton.rs``); this module reads them from
+the extension, so they are never typed twice. Without the extension (a torch-only install, the
+GPU recipe) it reads ``assets/skeletons.json``, a copy the tests check against the Rust tables.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cache
+from typing import Any
 
 import numpy as np
 
@@ -94,14 +96,30 @@ class Skeleton:
 
 
 @cache
+def _bundled_tables() -> dict[str, Any]:
+    """The Rust tables as a JSON copy (assets/skeletons.json, checked against them in the tests):
+    what a torch-only install without the compiled extension reads, as on the GPU machine."""
+    import json
+
+    from ikmo.paths import assets_dir
+
+    return json.loads((assets_dir() / "skeletons.json").read_text())
+
+
+@cache
 def get_skeleton(name: str) -> Skeleton:
     """The skeleton called ``name`` (``"humanml3d"`` or ``"kit"``)."""
     from ikmo.kinematics import _rust
 
-    try:
-        t = _rust.skeleton_table(name)
-    except ValueError as e:
-        raise ShapeError(str(e)) from None
+    if _rust.available():
+        try:
+            t = _rust.skeleton_table(name)
+        except ValueError as e:
+            raise ShapeError(str(e)) from None
+    else:
+        t = _bundled_tables().get(name)
+        if t is None or name.startswith("_"):
+            raise ShapeError(f"unknown skeleton {name!r}: expected 'humanml3d' or 'kit'")
     return Skeleton(
         name=t["name"],
         joint_names=tuple(t["joint_names"]),

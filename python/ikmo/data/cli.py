@@ -174,6 +174,51 @@ def info_cmd(root: Path = typer.Argument(..., help="a HumanML3D-style folder")) 
         _fail(e)
 
 
+@data_app.command("captions")
+def captions_cmd(
+    root: Path = typer.Argument(..., help="a HumanML3D-style folder"),
+    per_clip: int = typer.Option(3, "--per-clip", help="captions to write per clip"),
+    quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
+) -> None:
+    """Write captions from each clip's motion (legs, trunk, arms over time) into texts_generated/."""
+    from rich.console import Console
+
+    from ikmo.data.motion_text import write_generated_captions
+    from ikmo.errors import IkmoError
+
+    try:
+        written, skipped = write_generated_captions(root, per_clip=per_clip, progress=not quiet)
+    except IkmoError as e:
+        _fail(e)
+    Console().print(f"wrote captions for [bold]{written}[/] clips into {Path(root) / 'texts_generated'}" + (f" ({skipped} skipped)" if skipped else ""))
+
+
+@data_app.command("pack")
+def pack_cmd(
+    root: Path = typer.Argument(..., help="a HumanML3D-style folder"),
+    out: Path = typer.Option(..., "-o", "--out", help="the pack file to write (.safetensors)"),
+    split: str = typer.Option("train", "--split", help="which split to pack"),
+    max_mib: float = typer.Option(30.0, "--max-mib", help="size cap in MiB (the GPU machine takes 64 MiB of files in all)"),
+) -> None:
+    """One file holding a split's features (float16) and caption embeddings: the GPU recipe's training set."""
+    from rich.console import Console
+
+    from ikmo.data.dataset import MotionDataset
+    from ikmo.data.pack import write_pack
+    from ikmo.errors import IkmoError
+    from ikmo.text import load_text_encoder
+
+    try:
+        report = write_pack(MotionDataset(root, split, warn=False), out, load_text_encoder("minilm"), max_mib=max_mib)
+    except IkmoError as e:
+        _fail(e)
+    Console().print(
+        f"packed [bold]{report.path}[/]: {report.clips} of {report.clips_in_split} clips, {report.frames} of "
+        f"{report.frames_in_split} frames ({report.frames / report.frames_in_split:.0%}), {report.captions} captions, "
+        f"{report.bytes / 2**20:.1f} MiB"
+    )
+
+
 @data_app.command("plot")
 def plot_cmd(
     src: Path = typer.Argument(..., help="a dataset folder, or one motion file (.bvh, .amc, .npy)"),

@@ -12,6 +12,7 @@ pads a batch and returns the mask. What the field drops silently is listed in
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import warnings
@@ -86,6 +87,8 @@ class MotionDataset(Dataset):
         self.seed = seed
         self.strict = strict
         self.skipped: list[tuple[str, str]] = []
+        self.text_embeddings: dict[str, torch.Tensor] | None = None  # a pack's caption embeddings ...
+        self.text_encoder: str | None = None  # ... and the encoder that made them
         self._items: list[tuple[str, np.ndarray, list[Caption]]] = []
         self._rng_owner: tuple[int, int] | None = None
         self._rng: np.random.Generator | None = None
@@ -98,6 +101,39 @@ class MotionDataset(Dataset):
             )
         if not self._items:
             raise DataError(f"{self.root}: split {split!r} has no usable motion ({len(self.skipped)} skipped)")
+
+    @classmethod
+    def from_pack(cls, path: str | os.PathLike[str], *, unit_length: int = 4, crop: Crop = "field") -> MotionDataset:
+        """The dataset held in an ``ikmo data pack`` file (``ikmo.data.pack``): its clips, their
+        captions, and the captions' text embeddings in ``text_embeddings``."""
+        from ikmo.data.pack import read_pack
+        from ikmo.skeleton import get_skeleton
+
+        pack = read_pack(path)
+        meta = pack["meta"]
+        self = cls.__new__(cls)
+        self.root = Path(path)
+        self.split = meta["split"]
+        self.mean, self.std = pack["mean"].astype(np.float32), pack["std"].astype(np.float32)
+        self.skeleton = get_skeleton(meta["skeleton"])
+        self.fps = float(self.skeleton.fps)
+        self.max_frames = int(meta["max_frames"])
+        self.min_frames = 24 if self.skeleton.name == "kit" else 40
+        self.unit_length, self.crop, self.seed, self.strict = unit_length, crop, None, False
+        self.skipped = []
+        self._rng_owner, self._rng = None, None
+        ids, texts = json.loads(meta["ids"]), json.loads(meta["captions"])
+        off, cap_off, cap_ids = pack["offsets"], pack["caption_offsets"], pack["caption_ids"]
+        features = pack["features"].astype(np.float32) * self.std + self.mean
+        self._items = [
+            (ids[i], features[off[i] : off[i + 1]], [Caption(texts[c]) for c in cap_ids[cap_off[i] : cap_off[i + 1]]])
+            for i in range(len(ids))
+        ]
+        gen_off, gen_ids = pack["generated_offsets"], pack["generated_ids"]
+        self._generated = {i: [texts[c] for c in gen_ids[gen_off[i] : gen_off[i + 1]]] for i in range(len(ids))}
+        self.text_embeddings = dict(zip(texts, torch.from_numpy(pack["text_embeddings"].astype(np.float32)), strict=True))
+        self.text_encoder = meta["text_encoder"]
+        return self
 
     # --- loading -------------------------------------------------------------------------------
 
@@ -231,6 +267,21 @@ class MotionDataset(Dataset):
 
     def captions(self, index: int) -> list[str]:
         return [c.text for c in self._items[index][2]]
+
+    def generated_captions(self, index: int) -> list[str]:
+        """Captions written from the motion (``texts_generated/``, ``ikmo data captions``) for a
+        whole-clip item; none for a sub-clip item or a clip without such a file."""
+        cache = self.__dict__.setdefault("_generated", {})
+        if index not in cache:
+            name = self._items[index][0]
+            path = self.root / layout.GENERATED_TEXT_DIR / f"{name}.txt"
+            texts: list[str] = []
+            if "@" not in name and path.is_file():
+                from ikmo.data.texts import read_captions
+
+                texts = [c.text for c in read_captions(path)]
+            cache[index] = texts
+        return cache[index]
 
     def normalise(self, features: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
         if isinstance(features, torch.Tensor):

@@ -21,6 +21,7 @@ from ikmo.utils.atomic import write_text_atomic
 MOTION_DIR = "new_joint_vecs"
 JOINTS_DIR = "new_joints"
 TEXT_DIR = "texts"
+GENERATED_TEXT_DIR = "texts_generated"  # captions written from the motion (`ikmo data captions`)
 MEAN_FILE = "Mean.npy"
 STD_FILE = "Std.npy"
 SPLITS = ("train", "val", "test")

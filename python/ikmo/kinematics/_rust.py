@@ -11,6 +11,7 @@ HumanML3D, millimetres for KIT). No other module imports ``ikmo._kin``.
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import numpy as np
@@ -20,6 +21,10 @@ from ikmo.kinematics.losses import GuidanceResult
 from ikmo.skeleton import Skeleton, for_joint_count, resolve
 
 try:
+    # IKMO_NO_RUST=1 takes the torch-only path of a machine without the extension (the GPU
+    # recipe's dry run checks that path here).
+    if os.environ.get("IKMO_NO_RUST", "") not in ("", "0"):
+        raise ImportError("IKMO_NO_RUST is set")
     from ikmo import _kin
 except ImportError:  # pragma: no cover - only without a built extension
     _kin = None

@@ -83,6 +83,20 @@ class ControlConfig:
     # what the root-velocity features need, as a local signal, instead of differences of
     # absolute positions the network would have to learn to take across frames.
     traj_velocity: bool = False
+    # A third encoder reads the controls written as the features they decide (ikmo/control_hints.py:
+    # root velocities walking the path, the keyframes' ric), normalised like the model's output.
+    feature_hint: bool = False
+    # The ControlNet also adds a per-frame correction to the denoiser's output (a zero-initialised
+    # head over the feature hints and the copy's last hidden state): the short path from a hint
+    # to the feature it names, which the residuals through the frozen output layer take
+    # thousands of steps to learn. Needs ``feature_hint``.
+    output_skip: bool = False
+    # The ControlNet also blends the denoiser's output towards the feature hints, one learned
+    # weight in [0, 1] per frame for the root's four features together and one for the
+    # keyframe's joints (a zero-initialised gate: a fresh ControlNet changes nothing). Moving the
+    # root's rotation and velocities together keeps the path they integrate to: copying either
+    # alone halfway from an exact hint doubled the probe's pelvis error (docs/training.md).
+    output_gate: bool = False
     extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -90,6 +104,10 @@ class ControlConfig:
             raise ValueError(f"control mode: expected 'dual' or 'single', got {self.mode!r}")
         if self.fusion not in ("sum", "concat"):
             raise ValueError(f"control fusion: expected 'sum' or 'concat', got {self.fusion!r}")
+        if (self.output_skip or self.output_gate) and not self.feature_hint:
+            raise ValueError("control output_skip and output_gate need feature_hint: they read the feature hints")
+        if self.feature_hint and self.mode != "dual":
+            raise ValueError("control feature_hint: only the dual mode has it")
         if self.encoder_init not in ("zero", "default"):
             raise ValueError(f"control encoder_init: expected 'zero' or 'default', got {self.encoder_init!r}")
 

@@ -6,6 +6,10 @@ and added to the embedded noisy motion entering the copied encoder. Each copied 
 output goes through a zero-initialised linear layer and is added to the matching base
 layer, so a fresh ControlNet leaves the base model's output unchanged.
 
+With ``feature_hint`` a third encoder reads the controls as the features they decide, and
+with ``output_skip`` a zero-initialised head also corrects the denoiser's output directly
+(``ControlConfig``).
+
 Single mode (the OmniControl-style baseline): one hint encoder over the global positions of
 the pelvis and the keyframe joints.
 """
@@ -13,6 +17,8 @@ the pelvis and the keyframe joints.
 from __future__ import annotations
 
 import copy
+import functools
+from collections.abc import Callable
 
 import torch
 from torch import nn
@@ -47,6 +53,67 @@ class FrameEncoder(nn.Module):
         return self.out(self.net(x))
 
 
+class SkipHead(nn.Module):
+    """The output skip: a per-frame correction ``[B, T, D]`` from the feature hints and the copy's
+    last hidden state. A linear map of the hints (a hint already is the feature it names, so
+    the map it needs is close to a selection) plus an MLP of both; each starts at zero."""
+
+    def __init__(self, hint_dim: int, hidden_dim: int, mlp_hidden: int, out_dim: int) -> None:
+        super().__init__()
+        self.linear = nn.Linear(hint_dim, out_dim)
+        nn.init.zeros_(self.linear.weight)
+        nn.init.zeros_(self.linear.bias)
+        self.mlp = FrameEncoder(hint_dim + hidden_dim, mlp_hidden, out_dim, zero_init=True)
+
+    def forward(self, hint: torch.Tensor, hidden: torch.Tensor) -> torch.Tensor:
+        return self.linear(hint) + self.mlp(torch.cat([hint, hidden], dim=-1))
+
+
+#: The gate's view of the noise level s in [0, 1]: enough for a linear gate to open at high noise only.
+NOISE_CODES = (lambda s: s, lambda s: s * s, lambda s: torch.relu(s - 0.5))
+
+
+class HintGate(nn.Module):
+    """The output gate: per frame, one weight in [0, 1] for the root's features and one for the
+    keyframe's joints, from the hint's masks and flags and the copy's last hidden state; the
+    denoiser's output moves that far towards the hint where the hint is given."""
+
+    def __init__(self, n_joints: int, hidden_dim: int) -> None:
+        super().__init__()
+        from ikmo.control_hints import hint_dim
+
+        self.n_joints = n_joints
+        masks = hint_dim(n_joints) - 4 - 3 * (n_joints - 1)  # per-joint mask and flags
+        self.linear = nn.Linear(masks + len(NOISE_CODES) + hidden_dim, 2)
+        nn.init.zeros_(self.linear.weight)
+        nn.init.zeros_(self.linear.bias)
+
+    def forward(self, hint: torch.Tensor, hidden: torch.Tensor, noise_level: torch.Tensor) -> Callable[[torch.Tensor], torch.Tensor]:
+        """``noise_level [B]``: the step over the schedule's length (0 clean, 1 pure noise): how much
+        the hint is worth against the model's own prediction depends on it most."""
+        from ikmo.control_hints import hint_parts
+
+        parts = hint_parts(hint, self.n_joints)
+        codes = torch.stack([f(noise_level.to(hint.dtype)) for f in NOISE_CODES], dim=-1)[:, None].expand(-1, hint.shape[1], -1)
+        # Clamped to [0, 1] going forward (exactly 0 at the zero start), straight through going
+        # back: a plain clamp has no gradient at its bounds, and the gate starts on one.
+        raw = self.linear(torch.cat([parts["joint_mask"], parts["flags"], codes, hidden], dim=-1))
+        gate = raw + (raw.clamp(0.0, 1.0) - raw).detach()
+        root_w = gate[..., :1] * parts["path_given"]
+        ric_w = gate[..., 1:] * parts["joint_mask"].repeat_interleave(3, dim=-1)
+        return functools.partial(blend_towards_hint, root=parts["root"], ric=parts["ric"], root_w=root_w, ric_w=ric_w)
+
+
+def blend_towards_hint(
+    out: torch.Tensor, *, root: torch.Tensor, ric: torch.Tensor, root_w: torch.Tensor, ric_w: torch.Tensor
+) -> torch.Tensor:
+    """The denoiser's output with its root and ric features moved by the gate's weights."""
+    r = 4 + ric.shape[-1]
+    moved_root = out[..., :4] + root_w * (root - out[..., :4])
+    moved_ric = out[..., 4:r] + ric_w * (ric - out[..., 4:r])
+    return torch.cat([moved_root, moved_ric, out[..., r:]], dim=-1)
+
+
 class MotionControlNet(nn.Module):
     """Produces per-layer residuals for a :class:`MotionDenoiser` from control signals."""
 
@@ -63,6 +130,14 @@ class MotionControlNet(nn.Module):
             self.traj_encoder = FrameEncoder(8 if control_cfg.traj_velocity else 4, h, d, zero)
             self.pose_encoder = FrameEncoder(3 * n_joints + 1, h, d, zero)  # root-relative joints + valid
             self.fuse = nn.Linear(2 * d, d) if control_cfg.fusion == "concat" else None
+            if control_cfg.feature_hint:
+                from ikmo.control_hints import hint_dim
+
+                self.feature_encoder = FrameEncoder(hint_dim(n_joints), h, d, zero)
+                if control_cfg.output_skip:
+                    self.skip = SkipHead(hint_dim(n_joints), d, h, model_cfg.feature_dim)
+                if control_cfg.output_gate:
+                    self.gate = HintGate(n_joints, d)
         else:
             self.hint_encoder = FrameEncoder(4 * n_joints, h, d, zero)  # global xyz + valid per joint
         # The trainable copy (filled by `from_denoiser`; random init otherwise).
@@ -88,9 +163,10 @@ class MotionControlNet(nn.Module):
         if self.cfg.mode == "dual":
             traj = self.traj_encoder(controls["traj_input"])
             pose = self.pose_encoder(controls["pose_input"])
-            if self.fuse is not None:
-                return self.fuse(torch.cat([traj, pose], dim=-1))
-            return traj + pose
+            fused = self.fuse(torch.cat([traj, pose], dim=-1)) if self.fuse is not None else traj + pose
+            if self.cfg.feature_hint:
+                fused = fused + self.feature_encoder(controls["feature_hint"])
+            return fused
         return self.hint_encoder(controls["hint_input"])
 
     def forward(
@@ -102,8 +178,9 @@ class MotionControlNet(nn.Module):
         controls: dict[str, torch.Tensor],
         *,
         text_keep: torch.Tensor | None = None,
-    ) -> list[torch.Tensor]:
-        """One residual ``[B, T+1, d]`` per base layer."""
+    ) -> list:
+        """One residual ``[B, T+1, d]`` per base layer; with ``output_skip`` or ``output_gate`` then
+        the output stage, a function the denoiser applies to its output."""
         h = self.input_proj(x_t) + self.encode_controls(controls)  # (B, T, d)
         cond = condition_token(self.time_embed, self.text_proj, t, text, text_keep)
         h = self.positions(torch.cat([cond, h], dim=1))  # (B, T+1, d)
@@ -112,4 +189,18 @@ class MotionControlNet(nn.Module):
         for layer, zero in zip(self.layers, self.zero_out, strict=True):
             h = layer(h, src_key_padding_mask=pad)
             out.append(zero(h))
+        if self.cfg.output_skip or self.cfg.output_gate:
+            out.append(self._output_stage(controls["feature_hint"], h[:, 1:], t))
         return out
+
+    def _output_stage(self, hint: torch.Tensor, hidden: torch.Tensor, t: torch.Tensor) -> Callable[[torch.Tensor], torch.Tensor]:
+        """What the denoiser applies to its output: the skip's correction added, then the gate's blend."""
+        skip = self.skip(hint, hidden) if self.cfg.output_skip else None
+        gate = self.gate(hint, hidden, t.float() / self.model_cfg.diffusion_steps) if self.cfg.output_gate else None
+
+        def stage(out: torch.Tensor) -> torch.Tensor:
+            if skip is not None:
+                out = out + skip
+            return gate(out) if gate is not None else out
+
+        return stage

@@ -107,15 +107,18 @@ class MotionDenoiser(nn.Module):
         frame_mask: torch.Tensor,
         *,
         text_keep: torch.Tensor | None = None,
-        residuals: list[torch.Tensor] | None = None,
+        residuals: list | None = None,
     ) -> torch.Tensor:
         """``x_t [B, T, D]``, ``t [B]``, ``text [B, text_dim]``, ``frame_mask [B, T]`` (True = real
-        frame) → x0 ``[B, T, D]``. ``residuals``: one ``[B, T+1, d]`` tensor per layer."""
+        frame) → x0 ``[B, T, D]``. ``residuals``: one ``[B, T+1, d]`` tensor per layer, then
+        optionally an output stage: a ``[B, T, D]`` correction added to the output, or a function
+        of the output (a ControlNet's output skip and gate)."""
         frames = x_t.shape[1]
         if frames > self.cfg.max_frames:
             raise ValueError(f"x_t: {frames} frames exceed the model's max_frames {self.cfg.max_frames}")
-        if residuals is not None and len(residuals) != len(self.layers):
-            raise ValueError(f"residuals: expected {len(self.layers)}, got {len(residuals)}")
+        n = len(self.layers)
+        if residuals is not None and len(residuals) not in (n, n + 1):
+            raise ValueError(f"residuals: expected {n} (or {n + 1} with an output correction), got {len(residuals)}")
         h = self.input_proj(x_t)  # (B, T, d)
         h = torch.cat([condition_token(self.time_embed, self.text_proj, t, text, text_keep), h], dim=1)  # (B, T+1, d)
         h = self.positions(h)
@@ -124,4 +127,8 @@ class MotionDenoiser(nn.Module):
             h = layer(h, src_key_padding_mask=pad)
             if residuals is not None:
                 h = h + residuals[i]
-        return self.output_proj(h[:, 1:])
+        out = self.output_proj(h[:, 1:])
+        if residuals is not None and len(residuals) == n + 1:
+            stage = residuals[n]
+            out = stage(out) if callable(stage) else out + stage
+        return out

@@ -23,9 +23,13 @@ class Sharding:
 
 class StepBatches(Dataset):
     """Item ``s`` is the (local) batch of training step ``s``: motions cropped as the field
-    does, one random caption each, normalised, zero-padded to the batch's longest."""
+    does, one random caption each (with ``generated_share``, that often one of the captions
+    written from the motion, where the clip has them), normalised, zero-padded to the batch's
+    longest."""
 
-    def __init__(self, ds: MotionDataset, batch_size: int, seed: int, sharding: Sharding, start: int, steps: int) -> None:
+    def __init__(
+        self, ds: MotionDataset, batch_size: int, seed: int, sharding: Sharding, start: int, steps: int, generated_share: float = 0.0
+    ) -> None:
         if batch_size % sharding.world:
             raise ValueError(f"batch_size {batch_size} must be divisible by the {sharding.world} processes")
         self.ds = ds
@@ -34,6 +38,7 @@ class StepBatches(Dataset):
         self.sharding = sharding
         self.start = start
         self.steps = steps
+        self.generated_share = generated_share  # how often a clip's caption is one written from its motion
 
     def __len__(self) -> int:
         return max(0, self.steps - self.start)
@@ -75,6 +80,9 @@ class StepBatches(Dataset):
             raw = self.ds.raw_motion(int(index))
             captions = self.ds.captions(int(index))
             caption = captions[int(rng.integers(len(captions)))]
+            if self.generated_share > 0 and rng.random() < self.generated_share:
+                generated = self.ds.generated_captions(int(index))
+                caption = generated[int(rng.integers(len(generated)))] if generated else caption
             m = self.ds.crop_length(len(raw), rng)
             begin = int(rng.integers(0, len(raw) - m + 1))
             items.append((self.ds.normalise(raw[begin : begin + m]).astype(np.float32), caption))

@@ -45,7 +45,9 @@ class TrainConfig:
     num_workers: int = 2
     save_every: int = 1000
     log_every: int = 50
-    bf16: bool = False  # CPU autocast to bfloat16 (AMX/AVX512-BF16 machines)
+    # bfloat16 autocast: True, False, or "auto" (on where the hardware computes it natively: CUDA
+    # GPUs with bf16, CPUs with AVX512-BF16 or AMX; elsewhere torch emulates it, 14x slower here).
+    bf16: bool | str = False
     device: str = "auto"
     threads: int = 0  # torch threads; 0 = torch's default
     diagnostics: bool = False  # control task: log gradient norms per part and the pelvis error with/without it
@@ -57,6 +59,18 @@ class TrainConfig:
     # Control task: the feature MSE's weight on the root's velocities and height (dims 0-3, the
     # pelvis path) relative to the other features, the whole normalised to mean 1.
     root_loss_weight: float = 1.0
+    # Control task: the learning rate of the ControlNet's output heads (the output skip and gate,
+    # ControlConfig) is this many times ``lr``. Adam moves a weight by about lr per step, so at
+    # lr 2e-4 a zero-started head needs thousands of steps to reach the size a control needs.
+    # (The zero_out layers keep ``lr``: at 10x their control-blind residuals tripled the probe's
+    # pelvis error within 250 steps, docs/training.md.)
+    head_lr_mult: float = 1.0
+    # How often a training caption is one written from the clip's motion (texts_generated/, made
+    # by `ikmo data captions`) instead of one of its own; the evaluation keeps its own captions.
+    generated_captions: float = 0.0
+    # Diffusion steps drawn in training, uniform in [lo, hi) (empty: all of them): the control
+    # task can train where control matters (high noise), the model issue's experiment.
+    timesteps: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         if self.task not in ("base", "control"):
@@ -64,9 +78,18 @@ class TrainConfig:
         for name in ("steps", "batch_size", "save_every", "log_every"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}: must be positive, got {getattr(self, name)}")
+        object.__setattr__(self, "timesteps", tuple(int(v) for v in self.timesteps))  # a list in YAML
+        if self.timesteps and not (len(self.timesteps) == 2 and 0 <= self.timesteps[0] < self.timesteps[1]):
+            raise ConfigError(f"timesteps: expected [lo, hi] with 0 <= lo < hi, got {list(self.timesteps)}")
+        if not 0.0 <= self.generated_captions <= 1.0:
+            raise ConfigError(f"generated_captions: expected a share in [0, 1], got {self.generated_captions}")
+        if not (self.head_lr_mult > 0 and math.isfinite(self.head_lr_mult)):
+            raise ConfigError(f"head_lr_mult: expected a factor > 0, got {self.head_lr_mult}")
         for name in ("traj_loss", "pose_loss", "root_loss_weight"):
             if not (getattr(self, name) >= 0 and math.isfinite(getattr(self, name))):
                 raise ConfigError(f"{name}: expected a weight >= 0, got {getattr(self, name)}")
+        if self.bf16 not in (True, False, "auto"):
+            raise ConfigError(f"bf16: expected true, false or 'auto', got {self.bf16!r}")
         if self.lr <= 0:
             raise ConfigError(f"lr: must be positive, got {self.lr}")
         if not (self.budget >= 0 and math.isfinite(self.budget)):

@@ -25,7 +25,9 @@ def part_of(name: str) -> str:
     """Which part of a :class:`~ikmo.model.controlnet.MotionControlNet` a parameter belongs to."""
     if name.startswith("zero_out"):
         return "zero_out"
-    if name.split(".")[0] in ("traj_encoder", "pose_encoder", "hint_encoder", "fuse"):
+    if name.startswith(("skip", "gate")):
+        return "zero_out"
+    if name.split(".")[0] in ("traj_encoder", "pose_encoder", "hint_encoder", "feature_encoder", "fuse"):
         return "encoder_out" if ".out." in name or name.startswith("fuse") else "encoder"
     return "copy"
 
@@ -70,7 +72,7 @@ class ControlProbe:
         traj = joints[:, :, 0] * mask[..., None]
         b, t = mask.shape
         controls = Controls(traj, mask.clone(), torch.zeros(b, t, ds.skeleton.n_joints, 3), torch.zeros(b, t, dtype=torch.bool))
-        self.inputs = encoder_inputs(controls, ds.skeleton, control_cfg)
+        self.inputs = encoder_inputs(controls, ds.skeleton, control_cfg, (mean, std))
         self.traj_mask, self.mask, self.x0 = mask, mask, x0
         self.text = text_encoder.encode([it["caption"] for it in items])
         gen = torch.Generator().manual_seed(seed)

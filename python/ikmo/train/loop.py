@@ -10,6 +10,7 @@ import json
 import math
 import os
 import time
+from collections.abc import Callable
 from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
@@ -93,6 +94,18 @@ def _lr_at(cfg: TrainConfig, step: int) -> float:
     return cfg.lr * (floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * progress)))
 
 
+def _param_groups(module: torch.nn.Module, cfg: TrainConfig) -> list[dict]:
+    """The trainable parameters, the ControlNet's output heads (skip and gate) in a group of
+    their own at ``head_lr_mult`` times the learning rate (one group when that is 1)."""
+    heads, rest = [], []
+    for name, p in module.named_parameters():
+        if p.requires_grad:
+            (heads if cfg.task == "control" and name.startswith(("skip.", "gate.")) else rest).append(p)
+    if cfg.head_lr_mult == 1.0 or not heads:  # the module's order, as the optimizer state of older runs has it
+        return [{"params": [p for p in module.parameters() if p.requires_grad], "lr_mult": 1.0}]
+    return [{"params": rest, "lr_mult": 1.0}, {"params": heads, "lr_mult": cfg.head_lr_mult}]
+
+
 def _build(cfg: TrainConfig, ds: MotionDataset, text_dim: int):
     """Model parts for the task: (trainable module, frozen base or None, model cfg, control cfg, stats)."""
     skel = ds.skeleton
@@ -120,8 +133,9 @@ def _build(cfg: TrainConfig, ds: MotionDataset, text_dim: int):
     return net, base, model_cfg, control_cfg, base_ckpt.mean, base_ckpt.std
 
 
-def train(cfg: TrainConfig, *, progress: bool = True) -> RunResult:
-    """Run (or resume) the training described by ``cfg``."""
+def train(cfg: TrainConfig, *, progress: bool = True, on_save: Callable[[int, Path], None] | None = None) -> RunResult:
+    """Run (or resume) the training described by ``cfg``; ``on_save(step, folder)`` is called
+    after each checkpoint is written (the GPU recipe copies the weights out as it goes)."""
     device = _device(cfg.device)
     sharding = _setup_distributed(device)
     main = sharding.rank == 0
@@ -130,14 +144,22 @@ def train(cfg: TrainConfig, *, progress: bool = True) -> RunResult:
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
 
-    ds = MotionDataset(cfg.data, "train", warn=main)
-    encoder = load_text_encoder("minilm")
+    packed = Path(cfg.data).is_file()  # an `ikmo data pack` file: captions come embedded
+    ds = MotionDataset.from_pack(cfg.data) if packed else MotionDataset(cfg.data, "train", warn=main)
+    encoder = None if packed else load_text_encoder("minilm")
+    if ds.text_embeddings is not None:
+        table, text_name = ds.text_embeddings, ds.text_encoder
+    else:
+        assert encoder is not None
+        generated = cfg.generated_captions > 0
+        captions = sorted({c for i in range(len(ds)) for c in (*ds.captions(i), *(ds.generated_captions(i) if generated else ()))})
+        table, text_name = dict(zip(captions, encoder.encode(captions), strict=True)), encoder.name
+    if cfg.diagnostics and encoder is None:
+        raise ConfigError(f"diagnostics: the probe reads a dataset folder's val split with the text encoder, not a pack ({cfg.data})")
     torch.manual_seed(cfg.seed)  # initial weights
-    module, base, model_cfg, control_cfg, mean, std = _build(cfg, ds, encoder.dim)
-    if model_cfg.text_encoder != encoder.name:
-        raise ConfigError(f"the model uses the {model_cfg.text_encoder!r} text encoder; training supports 'minilm'")
-    captions = sorted({c for i in range(len(ds)) for c in ds.captions(i)})
-    table = dict(zip(captions, encoder.encode(captions), strict=True))
+    module, base, model_cfg, control_cfg, mean, std = _build(cfg, ds, int(next(iter(table.values())).shape[-1]))
+    if model_cfg.text_encoder != text_name:
+        raise ConfigError(f"the model uses the {model_cfg.text_encoder!r} text encoder, the captions are embedded with {text_name!r}")
     skel = ds.skeleton
     mean_np, std_np = mean.numpy(), std.numpy()
     renorm = not (np.allclose(mean_np, ds.mean) and np.allclose(std_np, ds.std))
@@ -146,7 +168,9 @@ def train(cfg: TrainConfig, *, progress: bool = True) -> RunResult:
     if base is not None:
         base.to(device)
     trainable = [p for p in module.parameters() if p.requires_grad]
-    optimizer = torch.optim.AdamW(trainable, lr=cfg.lr, weight_decay=cfg.weight_decay, fused=device.type in ("cpu", "cuda"))
+    optimizer = torch.optim.AdamW(
+        _param_groups(module, cfg), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=device.type in ("cpu", "cuda")
+    )
     start = 0
     last_dir = out / LAST
     if has_state(last_dir):
@@ -162,7 +186,7 @@ def train(cfg: TrainConfig, *, progress: bool = True) -> RunResult:
 
     schedule = NoiseSchedule.named(model_cfg.noise_schedule, model_cfg.diffusion_steps)
     end = min(cfg.steps, cfg.stop_at) if cfg.stop_at > 0 else cfg.steps
-    batches = StepBatches(ds, cfg.batch_size, cfg.seed, sharding, start, end)
+    batches = StepBatches(ds, cfg.batch_size, cfg.seed, sharding, start, end, cfg.generated_captions)
     loader = torch.utils.data.DataLoader(
         batches, batch_size=None, shuffle=False, num_workers=cfg.num_workers, persistent_workers=False
     )
@@ -179,13 +203,17 @@ def train(cfg: TrainConfig, *, progress: bool = True) -> RunResult:
             tb = SummaryWriter(str(out / "tensorboard"))
         except ImportError:
             tb = None
-    autocast = torch.autocast("cpu", dtype=torch.bfloat16) if cfg.bf16 and device.type == "cpu" else nullcontext()
-    if cfg.bf16 and device.type == "cpu" and main and not cpu_has_bf16():
+    use_bf16 = bf16_wanted(cfg.bf16, device)
+    autocast = torch.autocast(device.type, dtype=torch.bfloat16) if use_bf16 and device.type in ("cpu", "cuda") else nullcontext()
+    if device.type == "cuda":
+        torch.backends.cuda.matmul.allow_tf32 = True  # fp32 parts of the step on tensor cores
+    if use_bf16 and device.type == "cpu" and main and not cpu_has_bf16():
         print(f"warning: bf16 autocast is emulated on this CPU ({torch.backends.cpu.get_cpu_capability()}, no AVX512-BF16 "
               "or AMX): a control step at batch 16 took 13 s instead of 0.9 s in fp32 here; pass --no-bf16")
     bar = tqdm(total=cfg.steps, initial=start, desc=f"train {cfg.task}", disable=not (progress and main), dynamic_ncols=True)
     module.train()
     running, last_loss, t0 = 0.0, float("nan"), time.time()
+    frames, t_log = 0, time.time()  # real (unpadded) training frames since the last log row, and when it was
     stopped_at: int | None = None
 
     def save(step: int, folder: Path) -> None:
@@ -199,6 +227,8 @@ def train(cfg: TrainConfig, *, progress: bool = True) -> RunResult:
             meta={"task": cfg.task, "step": step, "data": str(cfg.data), "train": cfg.to_dict(), "base": cfg.base},
         )
         ckpt.save(folder, extra=optimizer_to_files(optimizer, step, cfg.to_dict()))
+        if on_save is not None:
+            on_save(step, folder)
 
     mean_d, std_d = mean.float().to(device), std.float().to(device)
     weights = feature_weights(model_cfg.feature_dim, cfg.root_loss_weight) if cfg.task == "control" else None
@@ -215,22 +245,23 @@ def train(cfg: TrainConfig, *, progress: bool = True) -> RunResult:
             x0 = (x0 * torch.from_numpy(ds.std) + torch.from_numpy(ds.mean) - mean) / std
         mask = batch["mask"]
         b = x0.shape[0]
-        t = torch.randint(0, schedule.steps, (b,), generator=gen)
+        lo, hi = (cfg.timesteps[0], min(cfg.timesteps[1], schedule.steps)) if cfg.timesteps else (0, schedule.steps)
+        t = torch.randint(lo, hi, (b,), generator=gen)
         noise = torch.randn(x0.shape, generator=gen)
         x_t = schedule.add_noise(x0, noise, t) * mask[..., None]
         keep = torch.rand(b, generator=gen) >= model_cfg.text_drop_prob
         text = torch.stack([table[c] for c in batch["caption"]])
         x0, x_t, t, keep, text, mask_d = (v.to(device) for v in (x0, x_t, t, keep, text, mask))
         for group in optimizer.param_groups:
-            group["lr"] = _lr_at(cfg, step)
+            group["lr"] = _lr_at(cfg, step) * group["lr_mult"]
         with autocast:
             if cfg.task == "base":
                 pred = wrapped(x_t, t, text, mask_d, text_keep=keep)
             else:
                 raw = (batch["motion"] * torch.from_numpy(ds.std) + torch.from_numpy(ds.mean)).numpy()
-                joints = torch.from_numpy(kinematics.recover_joints(raw, n_joints=skel.n_joints))
+                joints = _recover_joints(raw, skel)
                 controls = sample_training_controls(joints, batch["length"], control_cfg, gen)
-                inputs = {k: v.to(device) for k, v in encoder_inputs(controls, skel, control_cfg).items()}
+                inputs = {k: v.to(device) for k, v in encoder_inputs(controls, skel, control_cfg, (mean, std)).items()}
                 residuals = wrapped(x_t, t, text, mask_d, inputs, text_keep=keep)
                 pred = base(x_t, t, text, mask_d, text_keep=keep, residuals=residuals)
             loss = _masked_mse(pred.float(), x0, mask_d, weights)
@@ -255,13 +286,17 @@ def train(cfg: TrainConfig, *, progress: bool = True) -> RunResult:
         optimizer.step()
         last_loss = float(loss.detach())
         running += last_loss
+        frames += int(mask.sum()) * sharding.world
         done = step + 1
         if main:
             bar.update(1)
             bar.set_postfix(loss=f"{last_loss:.4f}")
             if done % cfg.log_every == 0 or done == cfg.steps:
                 n = (done % cfg.log_every) or cfg.log_every
-                row = {"step": done, "loss": running / n, "lr": _lr_at(cfg, step), "seconds": round(time.time() - t0, 2)}
+                now = time.time()
+                row = {"step": done, "loss": running / n, "lr": _lr_at(cfg, step), "seconds": round(now - t0, 2),
+                       "frames_per_s": round(frames / max(now - t_log, 1e-9), 1)}  # fmt: skip
+                frames, t_log = 0, now
                 if diagnose:
                     row |= {k: round(v, 6) for k, v in found.items()}
                 row |= {k: round(v / n, 6) for k, v in extra_log.items()}
@@ -292,6 +327,22 @@ def train(cfg: TrainConfig, *, progress: bool = True) -> RunResult:
     if sharding.world > 1:
         _check_in_sync(module, sharding)
     return RunResult(out=out, final=final, steps=cfg.steps, last_loss=last_loss, stopped_at=stopped_at)
+
+
+def _recover_joints(raw: np.ndarray, skel) -> torch.Tensor:
+    """Joints of de-normalised features: the Rust kernel, or the torch twin where it is not built."""
+    if kinematics.backend() == "rust":
+        return torch.from_numpy(kinematics.recover_joints(raw, n_joints=skel.n_joints))
+    return kinematics.recover_from_ric(torch.from_numpy(raw), skel)
+
+
+def bf16_wanted(setting: bool | str, device: torch.device) -> bool:
+    """``TrainConfig.bf16`` on ``device``: "auto" is on only where bfloat16 is native."""
+    if setting != "auto":
+        return bool(setting)
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    return device.type == "cpu" and cpu_has_bf16()
 
 
 def cpu_has_bf16() -> bool:
@@ -328,7 +379,7 @@ def _check_in_sync(module: torch.nn.Module, sharding: Sharding) -> None:
 
 def _write_csv(path: Path, rows: list[dict]) -> None:
     with atomic_path(path) as tmp, tmp.open("w", newline="") as f:
-        extra = sorted({k for r in rows for k in r} - {"step", "loss", "lr", "seconds"})  # diagnostics columns
+        extra = sorted({k for r in rows for k in r} - {"step", "loss", "lr", "seconds"})  # throughput, diagnostics
         writer = csv.DictWriter(f, fieldnames=["step", "loss", "lr", "seconds", *extra])
         writer.writeheader()
         writer.writerows(rows)

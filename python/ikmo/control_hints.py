@@ -1,0 +1,166 @@
+"""Feature hints: the controls written in the model's own output space, frame by frame.
+
+A trajectory is world positions, but the features the denoiser predicts are the root's
+rotation velocity, its velocity in the body's heading frame and its height, and the joints in
+that heading frame. Turning one into the other takes a heading integrated over all earlier
+frames, which a per-frame encoder cannot do and a zero-started ControlNet learns over tens of
+thousands of steps. These hints do it analytically: per frame, the root features that walk
+the given path (linear between sparse points) facing its direction of travel, corrected to the
+facings of the keyframe poses (and of ``Controls.facing``), and at keyframes the pose's joints
+in its own facing frame, the ``ric`` features. All of it normalised with the model's
+statistics, so that where the controls decide a feature the hint *is* that feature.
+
+Conventions (checked against ``recover_from_ric``): the root quaternion's half-angle ``a``
+turns the body by ``-2a`` about +Y, so a facing ``phi`` (radians, 0 faces +Z, atan2 of the
+forward vector's x and z) is ``a = -phi / 2``; frame ``t`` moves by the velocity stored at
+``t - 1`` turned by ``a(t)``; the first frame has ``a = 0``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from ikmo.control import Controls, interpolate_path
+from ikmo.skeleton import Skeleton
+
+#: Below this path speed (metres per second) the direction of travel says nothing about facing.
+TURN_SPEED = 0.5
+
+
+#: Frames (standard deviation) over which the direction of travel is smoothed.
+TURN_SIGMA = 10.0
+
+
+def _gaussian(x: torch.Tensor, sigma: float) -> torch.Tensor:
+    """``x [B, N, C]`` smoothed along N by a Gaussian (edges held)."""
+    radius = int(3 * sigma)
+    if x.shape[1] < 2 or radius < 1:
+        return x
+    offsets = torch.arange(-radius, radius + 1, dtype=x.dtype, device=x.device)
+    kernel = torch.exp(-0.5 * (offsets / sigma) ** 2)
+    kernel = (kernel / kernel.sum()).expand(x.shape[-1], 1, -1)
+    padded = torch.nn.functional.pad(x.transpose(1, 2), (radius, radius), mode="replicate")
+    return torch.nn.functional.conv1d(padded, kernel, groups=x.shape[-1]).transpose(1, 2)
+
+
+def hint_dim(n_joints: int) -> int:
+    """Channels of :func:`feature_hints`: root features (4), ``ric`` (3(J-1)), the per-joint
+    keyframe mask (J-1), the trajectory's and the keyframe's validity, the gap to the nearest
+    trajectory point, whether the motion has a trajectory at all (the root hint's validity)."""
+    return 4 + 3 * (n_joints - 1) + (n_joints - 1) + 4
+
+
+def hint_parts(hint: torch.Tensor, n_joints: int) -> dict[str, torch.Tensor]:
+    """The named channels of a :func:`feature_hints` tensor."""
+    r = 4 + 3 * (n_joints - 1)
+    return {"root": hint[..., :4], "ric": hint[..., 4:r], "joint_mask": hint[..., r : r + n_joints - 1],
+            "flags": hint[..., r + n_joints - 1 :], "path_given": hint[..., -1:]}  # fmt: skip
+
+
+def _wrap(angle: torch.Tensor) -> torch.Tensor:
+    return torch.remainder(angle + math.pi, 2 * math.pi) - math.pi
+
+
+def pose_facing(poses: torch.Tensor, skeleton: Skeleton) -> torch.Tensor:
+    """``[..., J, 3]`` poses → their facing ``[...]`` from hips and shoulders (HumanML3D's
+    ``across`` vector, the forward direction is up × across): ``agents.geometry.facing_yaw``
+    batched in torch."""
+    r_hip, l_hip, sdr_r, sdr_l = skeleton.face_joints
+    across = (poses[..., r_hip, :] - poses[..., l_hip, :]) + (poses[..., sdr_r, :] - poses[..., sdr_l, :])
+    return torch.atan2(across[..., 2], -across[..., 0])
+
+
+def _turn(x: torch.Tensor, z: torch.Tensor, half_angle: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """World ``(x, z)`` into the heading frame of ``a``: the inverse of ``unrotate_yaw``."""
+    c, s = torch.cos(2 * half_angle), torch.sin(2 * half_angle)
+    return x * c + z * s, -x * s + z * c
+
+
+def hint_heading(controls: Controls, path: torch.Tensor, skeleton: Skeleton) -> torch.Tensor:
+    """``[B, T]`` facings: the path's turns where it moves faster than :data:`TURN_SPEED`
+    (0 at the first frame), shifted to meet every keyframe's and given facing, linearly
+    between them."""
+    b, t, _ = path.shape
+    step = path[:, 1:] - path[:, :-1]
+    speed = step[..., [0, 2]].norm(dim=-1) * skeleton.fps / skeleton.units_per_metre  # [B, T-1]
+    # The direction of travel of the smoothed path: the pelvis sways a few centimetres to each
+    # side per step, which would turn a raw tangent by 10-20 degrees every step (the features'
+    # heading is the body's facing, itself smoothed). A step lasts about 10 frames: a sigma of 10
+    # takes that sway away (a sigma of 5 leaves the rotation velocity 35 % further from the features).
+    smooth = _gaussian(step[..., [0, 2]], TURN_SIGMA)
+    travel = torch.atan2(smooth[..., 0], smooth[..., 1])
+    moving = speed > TURN_SPEED
+    turn = _wrap(travel[:, 1:] - travel[:, :-1]) * (moving[:, 1:] & moving[:, :-1])
+    # Frame t faces the step it takes (t to t + 1); the last frame keeps the last step's facing.
+    turned = torch.cat([torch.zeros(b, 1, dtype=path.dtype, device=path.device), turn.cumsum(1)], dim=1)  # [B, T-1]
+    from_path = torch.cat([turned, turned[:, -1:]], dim=1)  # [B, T]
+    anchors = torch.zeros(b, t, dtype=path.dtype, device=path.device)
+    anchored = torch.zeros(b, t, dtype=torch.bool, device=path.device)
+    face_joints = list(skeleton.face_joints)
+    keyframe = controls.pose_mask & controls.joint_mask[..., face_joints].all(-1)
+    anchors = torch.where(keyframe, pose_facing(controls.poses, skeleton), anchors)
+    anchored |= keyframe
+    if controls.facing is not None and controls.facing_mask is not None:
+        anchors = torch.where(controls.facing_mask, controls.facing.to(path.dtype), anchors)
+        anchored |= controls.facing_mask
+    anchored[:, 0] = True  # the features' first frame faces +Z, whatever is asked of it
+    anchors[:, 0] = 0.0
+    # The shift at each anchor, unwrapped along time so a turn through ±pi stays one turn.
+    shift = _unwrap_along(_wrap(anchors - from_path) * anchored, anchored)
+    offset, _ = interpolate_path(shift[..., None].expand(b, t, 3), anchored)
+    return from_path + offset[..., 0]
+
+
+def _unwrap_along(shift: torch.Tensor, anchored: torch.Tensor) -> torch.Tensor:
+    """Each anchor's shift moved by whole turns to within pi of the anchor before it (at the
+    anchored frames; frame 0 must be one)."""
+    t = shift.shape[1]
+    frame = torch.arange(t, device=shift.device).expand_as(anchored)
+    last = torch.where(anchored, frame, torch.full_like(frame, -1)).cummax(1).values
+    prev = torch.cat([torch.zeros_like(last[:, :1]), last[:, :-1]], dim=1)
+    step = _wrap(shift - torch.gather(shift, 1, prev)) * anchored
+    step[:, 0] = shift[:, 0]
+    return step.cumsum(1)
+
+
+def feature_hints(controls: Controls, skeleton: Skeleton, mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
+    """``[B, T, hint_dim(J)]``: see the module docstring; zero where nothing is given."""
+    j = skeleton.n_joints
+    dtype = controls.traj.dtype
+    tm = controls.traj_mask
+    has_path = tm.any(1, keepdim=True).expand_as(tm)  # [B, T]
+    # The features' root starts at the origin (x = z = 0) on frame 0: a path given from a later
+    # frame on starts there too, at the height of its first point, so the root it integrates to
+    # reaches every given point.
+    first = torch.gather(controls.traj, 1, tm.to(torch.uint8).argmax(1)[:, None, None].expand(-1, 1, 3))[:, 0]
+    start = torch.stack([torch.zeros_like(first[:, 0]), first[:, 1], torch.zeros_like(first[:, 0])], dim=-1)
+    points = (controls.traj * tm[..., None].to(dtype)).clone()
+    points[:, 0] = torch.where(tm[:, :1], points[:, 0], start)
+    anchored = tm.clone()
+    anchored[:, 0] |= has_path[:, 0]
+    path, _ = interpolate_path(points, anchored)
+    _, gap = interpolate_path(controls.traj * tm[..., None].to(dtype), tm)
+    facing = hint_heading(controls, path, skeleton)
+    half = -facing / 2
+    step = torch.diff(path, dim=1, append=path[:, -1:])  # frame t to t + 1
+    next_half = torch.cat([half[:, 1:], half[:, -1:]], dim=1)
+    vx, vz = _turn(step[..., 0], step[..., 2], next_half)
+    rot_vel = torch.diff(half, dim=1, append=half[:, -1:])
+    root = torch.stack([rot_vel, vx, vz, path[..., 1]], dim=-1)
+    mean, std = mean.to(dtype), std.to(dtype)
+    root = (root - mean[:4]) / std[:4] * has_path[..., None].to(dtype)
+
+    pm = controls.pose_mask
+    joint_mask = controls.joint_mask[:, :, 1:] & pm[..., None]  # [B, T, J-1]
+    own = -pose_facing(controls.poses, skeleton) / 2
+    local = controls.poses[:, :, 1:] - controls.poses[:, :, :1]
+    x, z = _turn(local[..., 0], local[..., 2], own[..., None])
+    ric = torch.stack([x, controls.poses[:, :, 1:, 1], z], dim=-1)  # heights stay absolute, as ric
+    span = slice(4, 4 + 3 * (j - 1))
+    ric = (ric.flatten(2) - mean[span]) / std[span]
+    ric = ric * joint_mask.repeat_interleave(3, dim=-1).to(dtype)
+    seconds = (gap.to(dtype) / skeleton.fps).clamp(max=1.0) * has_path.to(dtype)
+    flags = torch.stack([tm.to(dtype), pm.to(dtype), seconds, has_path.to(dtype)], dim=-1)
+    return torch.cat([root, ric, joint_mask.to(dtype), flags], dim=-1)

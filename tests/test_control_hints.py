@@ -1,0 +1,97 @@
+"""Feature hints: the controls written as the features they decide (ikmo/control_hints.py),
+checked against real motions through the independent recovery (Rust ``recover_joints``)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from ikmo import kinematics
+from ikmo.control import Controls
+from ikmo.control_hints import _turn, feature_hints, hint_dim, hint_heading, pose_facing
+from ikmo.kinematics import torch_twin
+from ikmo.skeleton import HUMANML3D
+from tests.kin_fixtures import random_motion
+
+
+def _real(seed: int, frames: int = 81):
+    """Features of a synthetic walk (the converter's own processing) and their joints."""
+    rng = np.random.default_rng(seed)
+    feats = kinematics.features_from_joints(random_motion(rng, frames, walk=2.0, skeleton=HUMANML3D), skeleton=HUMANML3D)
+    f = torch.from_numpy(feats)[None]
+    return f, torch.from_numpy(kinematics.recover_joints(feats))[None]
+
+
+def _stats(f: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    return f[0].mean(0), f[0].std(0) + 0.01
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_root_hint_walks_the_given_path_exactly(seed: int) -> None:
+    f, joints = _real(seed)
+    t = f.shape[1]
+    mean, std = _stats(f)
+    every = torch.ones(1, t, dtype=torch.bool)
+    controls = Controls(joints[:, :, 0], every, torch.zeros_like(joints), torch.zeros(1, t, dtype=torch.bool))
+    hint = feature_hints(controls, HUMANML3D, mean, std)
+    assert hint.shape == (1, t, hint_dim(22))
+    walked = f.clone()
+    walked[..., :4] = hint[..., :4] * std[:4] + mean[:4]
+    pelvis = kinematics.recover_joints(walked[0].numpy())[:, 0]  # Rust, not the twin the hint mirrors
+    assert np.abs(pelvis - joints[0, :, 0].numpy()).max() < 1e-4
+
+
+def test_the_pose_hint_is_the_ric_of_the_keyframes_and_the_heading_meets_their_facing() -> None:
+    f, joints = _real(3)
+    t = f.shape[1]
+    mean, std = _stats(f)
+    keys = torch.zeros(1, t, dtype=torch.bool)
+    keys[0, [0, 20, 45, 70]] = True
+    controls = Controls(joints[:, :, 0], torch.ones(1, t, dtype=torch.bool), joints * keys[..., None, None], keys)
+    hint = feature_hints(controls, HUMANML3D, mean, std)
+    ric = hint[..., 4:67] * std[4:67] + mean[4:67]
+    # The features' heading is the smoothed facing, the hint's the pose's own facing: turned by
+    # the difference of the two, the hint is the features' ric exactly (frame 0: no turn at all).
+    real = f[..., 4:67].reshape(1, t, 21, 3)
+    mine = ric.reshape(1, t, 21, 3)
+    half_gap = (torch_twin.root_angle(f) + pose_facing(joints, HUMANML3D) / 2)[..., None]
+    x, z = _turn(mine[..., 0], mine[..., 2], half_gap)
+    turned = torch.stack([x, mine[..., 1], z], dim=-1)
+    assert float((turned - real)[keys].abs().max()) < 1e-4
+    assert float((mine - real)[0, 0].abs().max()) < 1e-5
+    assert float(hint[..., 4:67][~keys].abs().max()) == 0.0
+    # Integrating the hint's rotation velocity turns the body to each keyframe's facing.
+    walked = f.clone()
+    walked[..., :4] = hint[..., :4] * std[:4] + mean[:4]
+    angle = torch_twin.root_angle(walked)[0]
+    facing = pose_facing(joints[0], HUMANML3D)
+    off = torch.remainder(facing + 2 * angle + math.pi, 2 * math.pi) - math.pi
+    assert float(off[[20, 45, 70]].abs().max()) < 1e-4
+
+
+def test_the_heading_follows_a_turning_path_and_holds_when_still() -> None:
+    t = 60
+    s = torch.linspace(0, math.pi, t)
+    circle = torch.stack([1.5 * (1 - torch.cos(s)), torch.full_like(s, 0.9), 1.5 * torch.sin(s)], dim=-1)[None]
+    circle[:, 40:] = circle[:, 40:41]  # stops at frame 40
+    every = torch.ones(1, t, dtype=torch.bool)
+    controls = Controls(circle, every, torch.zeros(1, t, 22, 3), torch.zeros(1, t, dtype=torch.bool))
+    heading = hint_heading(controls, circle, HUMANML3D)[0]
+    travel = torch.atan2(*(circle[0, 1:] - circle[0, :-1])[:, [0, 2]].T)
+    # The heading follows the smoothed direction of travel: turning all the way, at the
+    # tangent's rate in the middle of the walk (the smoothing slows it near the ends).
+    assert heading[0] == 0 and bool((torch.diff(heading[:40]) > 0).all())
+    rate, true_rate = float(heading[25] - heading[15]) / 10, float(travel[25] - travel[15]) / 10
+    assert rate == pytest.approx(true_rate, rel=0.2)
+    assert torch.equal(heading[41:], heading[41:42].expand(t - 41))
+
+
+def test_nothing_given_gives_a_zero_hint() -> None:
+    t = 30
+    controls = Controls.empty(2, t)
+    hint = feature_hints(controls, HUMANML3D, torch.zeros(263), torch.ones(263))
+    assert hint.shape == (2, t, hint_dim(22))
+    assert float(hint.abs().max()) == 0.0
