@@ -4,7 +4,7 @@ x0 root features moved a share w of the way to the hint, all four together or so
 the x0 pelvis error at the controlled frames. Why feature MSE alone does not open the
 ControlNet, and why the output gate moves the root as a whole (docs/training.md).
 
-    python -m benchmarks.hint_blend [--model python/ikmo/assets/default] [--levels 100% every10 25% 5]
+    python -m benchmarks.hint_blend [--model python/ikmo/assets/default] [--levels 100% every10 25% 5] [--path spline]
 """
 
 from __future__ import annotations
@@ -47,6 +47,7 @@ def main() -> None:
     ap.add_argument("--model", default=str(assets_dir() / "default"))
     ap.add_argument("--data", default=str(cache_dir() / "data" / "open+bandai2"))
     ap.add_argument("--levels", nargs="+", default=["100%", "every10", "25%", "5"])
+    ap.add_argument("--path", default="linear", choices=["linear", "spline"], help="the hint's path between given points")
     args = ap.parse_args()
     ckpt = Checkpoint.load(args.model)
     base = ckpt.denoiser.eval()
@@ -59,7 +60,7 @@ def main() -> None:
     for level in args.levels:
         tm = level_mask(level, probe.mask, generator)
         controls = Controls(truth[:, :, 0] * tm[..., None], tm, torch.zeros(b, t, 22, 3), torch.zeros(b, t, dtype=torch.bool))
-        hint = feature_hints(controls, resolve(probe.skeleton), ckpt.mean, ckpt.std)[..., :4]
+        hint = feature_hints(controls, resolve(probe.skeleton), ckpt.mean, ckpt.std, path=args.path)[..., :4]
         table = Table(title=f"trajectory at {level} of the frames: x0 pelvis error (m) at those frames")
         table.add_column("t / moved")
         for w in SHARES:

@@ -95,3 +95,36 @@ def test_nothing_given_gives_a_zero_hint() -> None:
     hint = feature_hints(controls, HUMANML3D, torch.zeros(263), torch.ones(263))
     assert hint.shape == (2, t, hint_dim(22))
     assert float(hint.abs().max()) == 0.0
+
+
+def test_the_spline_path_meets_the_points_without_the_linear_path_s_velocity_jumps() -> None:
+    from ikmo.control import interpolate_path
+    from ikmo.control_hints import spline_path
+
+    t = 61
+    s = torch.linspace(0, 2 * math.pi, t)
+    curve = torch.stack([torch.sin(s), 0.9 + 0.05 * torch.sin(3 * s), 1.0 - torch.cos(s)], dim=-1)[None]
+    given = torch.zeros(1, t, dtype=torch.bool)
+    given[0, ::10] = True
+    spline = spline_path(curve * given[..., None], given)
+    linear, _ = interpolate_path(curve * given[..., None], given)
+    torch.testing.assert_close(spline[given], curve[given])  # through every point
+    torch.testing.assert_close(spline[..., 1], linear[..., 1])  # heights stay linear
+
+    def kink(path: torch.Tensor) -> float:  # the largest change of velocity at an inner given frame
+        v = torch.diff(path[0, :, [0, 2]], dim=0)
+        return float(max((v[k] - v[k - 1]).norm() for k in range(10, 60, 10)))
+
+    assert kink(spline) < 0.2 * kink(linear)
+    assert float((spline - curve)[0, :, [0, 2]].norm(dim=-1).max()) < 0.7 * float((linear - curve)[0, :, [0, 2]].norm(dim=-1).max())
+    # The root hint on it still reaches every given point (5 sparse ones, frame 0 not among them).
+    f, joints = _real(6)
+    tm = torch.zeros(1, f.shape[1], dtype=torch.bool)
+    tm[0, [7, 25, 40, 61, 79]] = True
+    controls = Controls(joints[:, :, 0] * tm[..., None], tm, torch.zeros_like(joints), torch.zeros_like(tm))
+    mean, std = _stats(f)
+    hint = feature_hints(controls, HUMANML3D, mean, std, path="spline")
+    walked = f.clone()
+    walked[..., :4] = hint[..., :4] * std[:4] + mean[:4]
+    pelvis = kinematics.recover_joints(walked[0].numpy())[:, 0]
+    assert np.abs(pelvis[tm[0].numpy()] - joints[0, tm[0], 0].numpy()).max() < 1e-4

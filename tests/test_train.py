@@ -46,8 +46,8 @@ def test_base_training_writes_checkpoint_log_and_plot(dataset, tmp_path) -> None
 
 def test_resume_gives_identical_weights(dataset, tmp_path) -> None:
     straight = train(_cfg(dataset, tmp_path / "a", steps=8, num_workers=2), progress=False)
-    train(_cfg(dataset, tmp_path / "b", steps=8, stop_at=4), progress=False)  # "interrupted" after 4 steps
-    assert not (tmp_path / "b" / "final").exists()
+    cut = train(_cfg(dataset, tmp_path / "b", steps=8, stop_at=4), progress=False)  # "interrupted" after 4 steps
+    assert cut.stopped_at == 4 and not (tmp_path / "b" / "final").exists()
     resumed = train(_cfg(dataset, tmp_path / "b", steps=8), progress=False)
     a, b = _weights(straight.final), _weights(resumed.final)
     assert a.keys() == b.keys()

@@ -5,9 +5,9 @@ task: control
 data: .gpu/pack.safetensors
 base: python/ikmo/assets/default
 out: runs/gpu/control
-# The variant of the CPU run configs/experiments/control_gate_cpu.yaml (feature hints, the output
+# The variant of the CPU run configs/experiments/control_gate_spline_cpu.yaml (feature hints on a spline path, the output
 # gate), so the GPU's thousands of steps continue the CPU measurements.
-control: {mode: dual, pose_rotation_deg: 15.0, encoder_init: default, feature_hint: true, output_gate: true}
+control: {mode: dual, pose_rotation_deg: 15.0, encoder_init: default, feature_hint: true, output_gate: true, hint_path: spline}
 head_lr_mult: 10.0
 root_loss_weight: 5.0
 traj_loss: 1.0

@@ -331,7 +331,7 @@ def encoder_inputs(
                 raise ValueError("encoder_inputs: feature_hint needs the model's feature stats (mean, std)")
             from ikmo.control_hints import feature_hints
 
-            inputs["feature_hint"] = feature_hints(controls, skeleton, *stats)
+            inputs["feature_hint"] = feature_hints(controls, skeleton, *stats, path=cfg.hint_path)
         return inputs
     # Single mechanism: global positions of the pelvis (trajectory frames) and of the keyframe
     # joints, each with a per-joint validity flag.

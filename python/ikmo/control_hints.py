@@ -113,6 +113,39 @@ def hint_heading(controls: Controls, path: torch.Tensor, skeleton: Skeleton) -> 
     return from_path + offset[..., 0]
 
 
+def spline_path(points: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """``points [B, T, 3]`` given where ``mask [B, T]`` → a path through them with a continuous
+    velocity: x and z on a cubic Hermite curve between consecutive given points, each point's
+    tangent the chord between its neighbours (Catmull-Rom on frame times; one-sided at the ends),
+    y linear (a curve would bob the pelvis between sparse points); held before the first and
+    after the last point, zeros where none is given. ``interpolate_path`` is the linear one."""
+    b, t, _ = points.shape
+    linear, _ = interpolate_path(points, mask)
+    frame = torch.arange(t, device=mask.device).expand(b, t)
+    last_le = torch.where(mask, frame, torch.full_like(frame, -1)).cummax(1).values
+    first_ge = torch.where(mask, frame, torch.full_like(frame, t)).flip(1).cummin(1).values.flip(1)
+    prev_lt = torch.cat([torch.full_like(frame[:, :1], -1), last_le[:, :-1]], dim=1)
+    next_gt = torch.cat([first_ge[:, 1:], torch.full_like(frame[:, :1], t)], dim=1)
+    a = torch.where(prev_lt >= 0, prev_lt, frame)
+    c = torch.where(next_gt < t, next_gt, frame)
+
+    def at(idx: torch.Tensor) -> torch.Tensor:
+        return torch.gather(points, 1, idx.clamp(0, t - 1)[..., None].expand(b, t, 3))
+
+    tangent = (at(c) - at(a)) / (c - a).clamp(min=1)[..., None].to(points.dtype)  # per frame, at given frames
+    inside = (last_le >= 0) & (first_ge < t) & (last_le != first_ge)
+    lo, hi = last_le.clamp(min=0), first_ge.clamp(max=t - 1)
+    h = (hi - lo).clamp(min=1).to(points.dtype)[..., None]
+    s = ((frame - lo).to(points.dtype)[..., None] / h).clamp(0, 1)
+    m_lo = torch.gather(tangent, 1, lo[..., None].expand(b, t, 3))
+    m_hi = torch.gather(tangent, 1, hi[..., None].expand(b, t, 3))
+    s2, s3 = s * s, s * s * s
+    curve = (2 * s3 - 3 * s2 + 1) * at(lo) + (s3 - 2 * s2 + s) * h * m_lo + (-2 * s3 + 3 * s2) * at(hi) + (s3 - s2) * h * m_hi
+    out = linear.clone()
+    xz = inside[..., None] & torch.tensor([True, False, True], device=points.device)
+    return torch.where(xz, curve, out)
+
+
 def _unwrap_along(shift: torch.Tensor, anchored: torch.Tensor) -> torch.Tensor:
     """Each anchor's shift moved by whole turns to within pi of the anchor before it (at the
     anchored frames; frame 0 must be one)."""
@@ -125,8 +158,13 @@ def _unwrap_along(shift: torch.Tensor, anchored: torch.Tensor) -> torch.Tensor:
     return step.cumsum(1)
 
 
-def feature_hints(controls: Controls, skeleton: Skeleton, mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
-    """``[B, T, hint_dim(J)]``: see the module docstring; zero where nothing is given."""
+def feature_hints(
+    controls: Controls, skeleton: Skeleton, mean: torch.Tensor, std: torch.Tensor, path: str = "linear"
+) -> torch.Tensor:
+    """``[B, T, hint_dim(J)]``: see the module docstring; zero where nothing is given. ``path``:
+    how the root goes between given points, ``"linear"`` or ``"spline"`` (:func:`spline_path`)."""
+    if path not in ("linear", "spline"):
+        raise ValueError(f"hint path: expected 'linear' or 'spline', got {path!r}")
     j = skeleton.n_joints
     dtype = controls.traj.dtype
     tm = controls.traj_mask
@@ -140,15 +178,15 @@ def feature_hints(controls: Controls, skeleton: Skeleton, mean: torch.Tensor, st
     points[:, 0] = torch.where(tm[:, :1], points[:, 0], start)
     anchored = tm.clone()
     anchored[:, 0] |= has_path[:, 0]
-    path, _ = interpolate_path(points, anchored)
+    path_xyz = spline_path(points, anchored) if path == "spline" else interpolate_path(points, anchored)[0]
     _, gap = interpolate_path(controls.traj * tm[..., None].to(dtype), tm)
-    facing = hint_heading(controls, path, skeleton)
+    facing = hint_heading(controls, path_xyz, skeleton)
     half = -facing / 2
-    step = torch.diff(path, dim=1, append=path[:, -1:])  # frame t to t + 1
+    step = torch.diff(path_xyz, dim=1, append=path_xyz[:, -1:])  # frame t to t + 1
     next_half = torch.cat([half[:, 1:], half[:, -1:]], dim=1)
     vx, vz = _turn(step[..., 0], step[..., 2], next_half)
     rot_vel = torch.diff(half, dim=1, append=half[:, -1:])
-    root = torch.stack([rot_vel, vx, vz, path[..., 1]], dim=-1)
+    root = torch.stack([rot_vel, vx, vz, path_xyz[..., 1]], dim=-1)
     mean, std = mean.to(dtype), std.to(dtype)
     root = (root - mean[:4]) / std[:4] * has_path[..., None].to(dtype)
 

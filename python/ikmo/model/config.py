@@ -86,6 +86,7 @@ class ControlConfig:
     # A third encoder reads the controls written as the features they decide (ikmo/control_hints.py:
     # root velocities walking the path, the keyframes' ric), normalised like the model's output.
     feature_hint: bool = False
+    hint_path: str = "linear"  # the root hint between given points: "linear" or "spline" (continuous velocity)
     # The ControlNet also adds a per-frame correction to the denoiser's output (a zero-initialised
     # head over the feature hints and the copy's last hidden state): the short path from a hint
     # to the feature it names, which the residuals through the frozen output layer take
@@ -106,6 +107,8 @@ class ControlConfig:
             raise ValueError(f"control fusion: expected 'sum' or 'concat', got {self.fusion!r}")
         if (self.output_skip or self.output_gate) and not self.feature_hint:
             raise ValueError("control output_skip and output_gate need feature_hint: they read the feature hints")
+        if self.hint_path not in ("linear", "spline"):
+            raise ValueError(f"control hint_path: expected 'linear' or 'spline', got {self.hint_path!r}")
         if self.feature_hint and self.mode != "dual":
             raise ValueError("control feature_hint: only the dual mode has it")
         if self.encoder_init not in ("zero", "default"):

@@ -22,7 +22,7 @@ def _run(task: str, config: Path | None, **flags) -> None:
     cfg = load_train_config(config, task=task, budget=parse_duration(budget) if budget else None, **flags)
     result = train(cfg)
     if result.stopped_at is not None:
-        Console().print(f"[bold yellow]stopped[/] by the budget after step {result.stopped_at} of {result.steps} "
+        Console().print(f"[bold yellow]stopped[/] (budget or stop_at) after step {result.stopped_at} of {result.steps} "
                         f"(last loss {result.last_loss:.4f}); run the same command again to resume from {cfg.out}")
         return
     Console().print(f"[bold green]done[/]: {result.steps} steps, last loss {result.last_loss:.4f}; weights in {result.final}")

@@ -47,7 +47,7 @@ class RunResult:
     final: Path
     steps: int
     last_loss: float
-    stopped_at: int | None = None  # the step a wall-clock budget stopped the run at (resume to finish)
+    stopped_at: int | None = None  # the step a wall-clock budget or ``stop_at`` stopped the run at (resume to finish)
 
 
 def _setup_distributed(device: torch.device) -> Sharding:
@@ -326,6 +326,8 @@ def train(cfg: TrainConfig, *, progress: bool = True, on_save: Callable[[int, Pa
             tb.close()
     if sharding.world > 1:
         _check_in_sync(module, sharding)
+    if stopped_at is None and end < cfg.steps:
+        stopped_at = end  # stop_at: resumable, not finished
     return RunResult(out=out, final=final, steps=cfg.steps, last_loss=last_loss, stopped_at=stopped_at)
 
 
