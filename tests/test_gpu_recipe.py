@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,7 @@ from ikmo.data.dataset import MotionDataset
 from ikmo.data.pack import MIB, read_pack, write_pack
 from ikmo.errors import DataError
 from ikmo.train import load_train_config, train
+from ikmo.train.config import ConfigError
 from ikmo.train.gpu import check_inputs, check_outputs
 from tests.model_fixtures import make_dataset
 
@@ -28,7 +30,7 @@ class HashEncoder:
     name, dim = "minilm", 384
 
     def encode(self, texts: list[str]) -> torch.Tensor:
-        return torch.stack([torch.from_numpy(np.random.default_rng(abs(hash(t)) % 2**32).standard_normal(384)).float() for t in texts])
+        return torch.stack([torch.from_numpy(np.random.default_rng(zlib.crc32(t.encode())).standard_normal(384)).float() for t in texts])
 
 
 @pytest.fixture(scope="module")
@@ -95,7 +97,7 @@ def test_training_from_a_pack_needs_no_text_encoder(pack, tmp_path, monkeypatch)
     cfg = dict(task="base", preset="tiny", steps=3, batch_size=4, num_workers=0, save_every=3, log_every=1, warmup=1)
     result = train(load_train_config(None, data=str(pack), out=str(tmp_path / "a"), **cfg), progress=False)
     assert result.final.is_dir() and math.isfinite(result.last_loss)
-    with pytest.raises(Exception, match="diagnostics"):
+    with pytest.raises(ConfigError, match="diagnostics"):
         train(load_train_config(None, data=str(pack), out=str(tmp_path / "b"), diagnostics=True, **cfg), progress=False)
 
 

@@ -72,13 +72,14 @@ def write_pack(ds: MotionDataset, out: str | os.PathLike[str], encoder: TextEnco
     per_frame = 2 * d
     budget = int(max_mib * MIB)
     order = _round_robin(ds)
+    lengths = ds.lengths  # computed once: the property walks every item
     chosen: list[int] = []
     texts: dict[str, int] = {}
     used = 4 * 2 * d + 1024  # stats and headers
     for i in order:
         captions = ds.captions(i) + ds.generated_captions(i)
         new = [c for c in dict.fromkeys(captions) if c not in texts]
-        cost = len(ds.raw_motion(i)) * per_frame + len(new) * (2 * encoder.dim + 200) + 16
+        cost = int(lengths[i]) * per_frame + len(new) * (2 * encoder.dim + 200) + 16
         if used + cost > budget:
             continue  # a shorter clip later may still fit
         used += cost
@@ -117,14 +118,14 @@ def write_pack(ds: MotionDataset, out: str | os.PathLike[str], encoder: TextEnco
         "ids": json.dumps([ds.ids[i] for i in chosen]),
         "captions": json.dumps(caption_list),
         "clips_in_split": str(len(ds)),
-        "frames_in_split": str(int(ds.lengths.sum())),
+        "frames_in_split": str(int(lengths.sum())),
     }
     blob = save(tensors, metadata=meta)
     path = Path(out)
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
         tmp.write_bytes(blob)
-    return PackReport(path, len(chosen), len(ds), int(offsets[-1]), int(ds.lengths.sum()), len(caption_list), len(blob))
+    return PackReport(path, len(chosen), len(ds), int(offsets[-1]), int(lengths.sum()), len(caption_list), len(blob))
 
 
 def read_pack(path: str | os.PathLike[str]) -> dict[str, Any]:
