@@ -133,7 +133,8 @@ def main() -> None:
     fast, full = get_schedule(None), get_schedule("full")
     default_steps = args.steps or fast.steps
     label = "candidate" if args.steps else "default"
-    schedules = {f"{label}: {fast.name}, {default_steps} steps": options(steps=args.steps), f"{full.name}: {full.steps} steps": options(full.name)}
+    fast_label = f"{label}: {fast.name}, {default_steps} steps" + ("" if args.steps else f" ({fast.summary})")
+    schedules = {fast_label: options(steps=args.steps), f"{full.name}: {full.summary}": options(full.name)}
     times = alternate(pipe, spec, schedules, args.repeat)
     fast_s, slow_s = (statistics.median(times[n]) for n in schedules)
     table = Table(title=f"the README's motion ({spec.length} frames, circle + 2 keyframes), {args.threads} threads, median of {args.repeat}")

@@ -81,3 +81,17 @@ def test_failed_export_leaves_no_file(tmp_path):
     with pytest.raises(NonFiniteError):
         write_bvh(bad, tmp_path / "bad.bvh")
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(("rig", "joint_map"), [("default", "ikmo"), ("smpl", "ikmo"), ("mixamo", "smpl-22"), ("ue5", "ue5")])
+def test_ikmo_reads_its_own_bvh_back_for_every_rig(parity, tmp_path, rig, joint_map):
+    """An exported file goes back through the converter (``ikmo data convert``, ``ikmo edit``) with
+    a built-in joint map, its units and up axis measured: the joints are the file's own."""
+    from ikmo.data.converter import load_joints
+
+    joints = parity["real_joints"]
+    path = tmp_path / f"{rig}.bvh"
+    fitted = write_bvh(joints, path, rig=rig)
+    back = load_joints(path)
+    assert back.map_name == joint_map and back.fps == pytest.approx(20.0)
+    np.testing.assert_allclose(back.joints, fitted.rig.joint_positions(), atol=1e-4)

@@ -197,3 +197,29 @@ def test_blenders_bvh_importer_reproduces_the_written_joints(cli_motion, tmp_pat
     assert imported.shape == motion.joints.shape
     err = np.linalg.norm(imported - motion.joints, axis=-1)
     assert err.max() < 0.01, (err.max(), HUMANML3D.joint_names[int(err.max(0).argmax())])
+
+
+def test_pinning_the_pelvis_keeps_the_height_a_keyframe_gives_it(shared: Path) -> None:
+    """A keyframe between two trajectory points that the sampler met too low: pinning the
+    pelvis onto the points lifts the frames around them, but not the keyframe, whose pose sets
+    how high its pelvis is (it lifted a crouching keyframe 16 cm off the floor in the
+    evaluation before). The points are still met."""
+    from ikmo.finish import finish_motion
+
+    path = shared / "reference" / "humanml3d" / "new_joints" / "012314.npy"
+    if not path.is_file():
+        pytest.skip(f"needs {path}")
+    joints = np.load(path)[:81].astype(np.float32)
+    features = kinematics.features_from_joints(joints)
+    motion = kinematics.recover_joints(features)
+    frames = len(features)
+    traj, traj_mask = np.zeros((frames, 3), np.float32), np.zeros(frames, bool)
+    for t in (40, 60):  # the sampler left the pelvis 15 cm below these points
+        traj[t], traj_mask[t] = motion[t, 0] + np.array([0.0, 0.15, 0.0], np.float32), True
+    poses, pose_mask = np.zeros((frames, 22, 3), np.float32), np.zeros(frames, bool)
+    poses[50], pose_mask[50] = motion[50], True  # ... and met the keyframe between them
+    _, finished = finish_motion(features, HUMANML3D, traj=traj, traj_mask=traj_mask, poses=poses, pose_mask=pose_mask,
+                                options=None)  # fmt: skip
+    assert np.abs(finished[traj_mask, 0] - traj[traj_mask]).max() < 0.01
+    assert abs(finished[50, 0, 1] - motion[50, 0, 1]) < 0.01
+    assert finished[45, 0, 1] - motion[45, 0, 1] > 0.03  # the frames nearer a point still follow it

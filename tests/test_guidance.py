@@ -3,6 +3,8 @@ toward its controls on both backends (sparse and dense controls)."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -166,6 +168,28 @@ def test_every_sampler_runs_the_same_iterations_in_the_same_places(setup, steps)
     landing = [i for i, (_, t_next) in enumerate(pairs) if t_next in (0, -1)]
     assert annealed == [i in landing for i in range(len(pairs))]
     assert iters[-1] == 700 and iters[-2] == (cfg.late_t - 1) * 50 + max(schedule[-2] - (cfg.late_t - 1), 0) * 3
+
+
+def test_early_cap_bounds_each_step_s_early_iterations_and_keeps_the_late_block(setup) -> None:
+    """``early_cap``: a few-step chain's early steps run at most that many iterations each;
+    the late block and the refinement are left whole, and a cap above every step changes nothing."""
+    from ikmo.diffusion.schedule import NoiseSchedule
+    from ikmo.diffusion.scheduler import DiffusionScheduler
+
+    mean, std, target, _ = setup
+    schedule = DiffusionScheduler(NoiseSchedule.named("cosine", 1000)).set_timesteps(8).tolist()
+    pairs = list(zip(schedule, [*schedule[1:], -1], strict=True))
+    base = GuidanceConfig(early_iters=3, late_iters=50, late_t=10, final_iters=700)
+    plain, capped, loose = (
+        [MotionOptimization(cfg, _controls(target, [3], [10]), mean, std, HUMANML3D).iterations(t, t_next) for t, t_next in pairs]
+        for cfg in (base, replace(base, early_cap=100), replace(base, early_cap=10_000))
+    )  # fmt: skip
+    late = (base.late_t - 1) * base.late_iters
+    assert loose == plain
+    assert capped[:-2] == [min(n, 100) for n in plain[:-2]] and max(capped[:-2]) == 100 < max(plain[:-2])
+    assert capped[-2] == late + min(plain[-2] - late, 100) and capped[-1] == plain[-1] == 700
+    with pytest.raises(ValueError, match="early_cap"):
+        GuidanceConfig(early_cap=-1)
 
 
 def test_smoothing_keeps_each_controlled_frame_s_own_update(setup) -> None:

@@ -18,23 +18,23 @@ def test_the_library_cli_and_evaluation_share_the_default_schedule() -> None:
     fast = get_schedule(None)
     assert fast.name == DEFAULT_SCHEDULE and fast.steps < SCHEDULES["full"].steps
     opts = GenerationOptions()
-    assert opts.steps == fast.steps and opts.optimization == fast.guidance_config()
+    assert opts.steps == fast.steps and opts.optimization == fast.guidance_config() and opts.cfg_min_t == fast.cfg_min_t
     flags = options_from_flags(steps=None, guidance_scale=2.5, seed=0, controlnet=True, optimization=True, tau=None)
-    assert flags.steps == fast.steps and flags.optimization == opts.optimization
+    assert flags.steps == fast.steps and flags.optimization == opts.optimization and flags.cfg_min_t == fast.cfg_min_t
     default = PROTOCOLS["default"]
-    assert default.steps == fast.steps and default.guidance == fast.guidance
+    assert default.steps == fast.steps and default.guidance == fast.guidance and default.cfg_min_t == fast.cfg_min_t
 
 
 def test_the_full_schedule_is_the_previous_default() -> None:
     """``full``: 100 steps and GuidanceConfig's own settings (refinement retries on), so an
     evaluation of it keeps the settings, and the kept shards, of a run made before schedules."""
     full = options_from_flags(steps=None, guidance_scale=2.5, seed=0, controlnet=True, optimization=True, tau=None, schedule="full")
-    assert full.steps == 100 and full.optimization == GuidanceConfig()
+    assert full.steps == 100 and full.optimization == GuidanceConfig() and full.cfg_min_t == 0
     assert GuidanceConfig().retry_rounds > 0 and get_schedule(None).guidance_config().retry_rounds == 0
     from ikmo.eval.cli import _protocol
 
     none = {"motions": None, "limit": None}
-    assert _protocol("default", False, False, "full", **none).to_dict() == EvalProtocol(steps=100, guidance={}).to_dict()
+    assert _protocol("default", False, False, "full", **none).to_dict() == EvalProtocol(steps=100, guidance={}, cfg_min_t=0).to_dict()
     assert _protocol("default", False, False, None, steps=30, **none).steps == 30
 
 
@@ -61,3 +61,24 @@ def test_the_default_schedule_meets_the_controls_in_the_finished_motion(pipeline
     want = library_pose("arms-up")
     got = motion.joints[40] - motion.joints[40, :1]
     assert np.abs(got[:, 1] - (want[:, 1] - want[0, 1])).max() < 0.02
+
+
+def test_text_guidance_runs_only_on_the_steps_from_cfg_min_t(pipeline, monkeypatch) -> None:
+    """Below ``cfg_min_t`` the denoiser runs the conditional pass alone (batch 1, not 2):
+    the steps from the threshold on are those of plain classifier-free guidance."""
+    from ikmo.diffusion.scheduler import DiffusionScheduler
+
+    batches: list[int] = []
+    forward = type(pipeline.denoiser).forward
+
+    def counting(self, x, *args, **kwargs):
+        batches.append(int(x.shape[0]))
+        return forward(self, x, *args, **kwargs)
+
+    monkeypatch.setattr(type(pipeline.denoiser), "forward", counting)
+    spec = build_spec("a person walks forward", trajectory="line:length=1", length=40)
+    steps = DiffusionScheduler(pipeline.schedule).set_timesteps(8).tolist()
+    for threshold in (0, 300, 10_000):
+        batches.clear()
+        pipeline.generate_spec(spec, options=GenerationOptions(steps=8, cfg_min_t=threshold, progress=False))
+        assert batches == [2 if t >= threshold else 1 for t in steps]

@@ -397,3 +397,40 @@ def test_cancelling_frees_the_place(server, spec_json) -> None:
     assert _wait_for(lambda: client.health()["queue"]["running"] == 1, 30)
     conn.close()  # hang up
     assert _wait_for(lambda: _idle(server), 30), "the job of a client that hung up kept running"
+
+
+def test_only_finished_motions_feed_the_busy_estimate() -> None:
+    """A cancelled job's (long) time and a failed one's are not a generation's: the
+    ``Retry-After`` estimate and ``seconds_per_job`` come from the jobs that finished."""
+    from ikmo.serve.jobs import JobQueue
+
+    jobs = JobQueue(capacity=1)
+    try:
+        def quick(report):
+            time.sleep(0.05)
+            return "motion"
+
+        def stopped(report):
+            time.sleep(1.0)
+            report(1, 2)  # the cancel is seen here
+            return "never"
+
+        def broken(report):
+            time.sleep(0.5)
+            raise ValueError("bad spec")
+
+        def finish(job):
+            deadline = time.time() + 10
+            while not job.done and time.time() < deadline:
+                jobs.wait(job, job.version, 0.1)
+            return job.state
+
+        assert finish(jobs.submit(quick)) == "done"
+        long = jobs.submit(stopped)
+        while long.state != "running":
+            time.sleep(0.01)
+        jobs.cancel(long)
+        assert finish(long) == "cancelled" and finish(jobs.submit(broken)) == "failed"
+        assert 0.05 <= jobs.stats()["seconds_per_job"] < 0.5
+    finally:
+        jobs.close()

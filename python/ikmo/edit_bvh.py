@@ -60,15 +60,11 @@ def read_take(path: str | Path) -> BvhTake:
     text = raw.decode("utf-8", errors="surrogateescape")  # any bytes come back as they were
     newline = "\r\n" if b"\r\n" in raw else "\n"
     lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
-    tokens = bvh_format._Tokens(lines, src)
-    joints = bvh_format._parse_hierarchy(tokens)
-    n_frames, i = bvh_format._header_value(lines, tokens.motion_line + 1, "Frames", src)
-    _, i = bvh_format._header_value(lines, i, "Frame Time", src)
-    n_channels = sum(len(j.channels) for j in joints)
-    values = bvh_format._parse_frames(lines, i, int(n_frames), n_channels, src)
+    parsed = bvh_format.parse_lines(lines, src)
+    i = parsed.frames_line
     body = [ln for ln in lines[i:] if ln.strip()]
-    clip = bvh_format.parse_bvh(text, src)
-    return BvhTake(src, lines[:i], body, values, [tuple(c.lower() for c in j.channels) for j in joints], clip, newline)
+    channels = [tuple(c.lower() for c in j.channels) for j in parsed.joints]
+    return BvhTake(src, lines[:i], body, parsed.values, channels, parsed.clip, newline)
 
 
 def _clip_rotations(clip: MocapClip) -> list[Rotation]:

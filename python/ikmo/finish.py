@@ -13,7 +13,8 @@ and whose planted feet may slide. Finishing makes one motion that every output a
    baseline) reach it. The skeleton is fitted again after it.
 3. **Pelvis on its path** (:func:`pin_pelvis`): where Motion Optimization left the pelvis
    off a trajectory point, the body is translated onto it, the correction fading out over the
-   neighbouring frames (``meta["pelvis_correction_m"]`` in a motion file says how far).
+   neighbouring frames (``meta["pelvis_correction_m"]`` in a motion file says how far); the
+   height of a keyframe's pelvis, which its pose sets, is held.
 4. **Facing met** (:func:`face_headings`): on frames with a facing target the body turns about
    its pelvis to face it, the turn fading out over the frames around.
 5. **Joint paths reached** (:func:`ikmo.reach.reach_paths`): each joint with a path target
@@ -185,16 +186,34 @@ def snap_keyframes(
     return out.astype(np.float32)
 
 
-def pin_pelvis(joints: np.ndarray, traj: np.ndarray, traj_mask: np.ndarray, sigma: float = PIN_SIGMA_FRAMES) -> np.ndarray:
+def pin_pelvis(
+    joints: np.ndarray, traj: np.ndarray, traj_mask: np.ndarray, sigma: float = PIN_SIGMA_FRAMES, held: np.ndarray | None = None
+) -> np.ndarray:
     """``[T, J, 3]`` the motion translated frame by frame so the pelvis lands on every
     trajectory point: each controlled frame moves by its own miss, the frames between follow
     the nearest controlled frame on each side (linear interpolation damped by a Gaussian of the
     distance, as Motion Optimization spreads its updates), frames further than 3σ from any stay.
-    Translations keep bone lengths and poses; the foot clean-up after it re-plants the feet."""
+    The ``held [T]`` frames (keyframes whose pose places the pelvis) keep their height: a
+    keyframe's pose fixes how high the pelvis is (Align keeps the pose's own height), so the
+    vertical correction of the trajectory points around stops there instead of lifting a
+    crouch off the floor. Translations keep bone lengths and poses; the foot clean-up after
+    it re-plants the feet."""
     traj_mask = np.asarray(traj_mask, bool)
     miss = np.where(traj_mask[:, None], np.asarray(traj, np.float64) - joints[:, 0], 0.0)
     miss[0, [0, 2]] = 0.0  # every motion starts with its pelvis above the origin (the features' frame)
-    return (np.asarray(joints, np.float64) + spread(miss, traj_mask, sigma)[:, None]).astype(np.float32)
+    shift = spread(miss, traj_mask, sigma)
+    if held is not None and np.any(held):
+        anchors = traj_mask | np.asarray(held, bool)  # a held frame without a trajectory point: no vertical miss
+        shift[:, 1] = spread(miss[:, 1], anchors, sigma)
+    return (np.asarray(joints, np.float64) + shift[:, None]).astype(np.float32)
+
+
+def pelvis_keyframes(pose_mask: np.ndarray | None, joint_mask: np.ndarray | None) -> np.ndarray | None:
+    """``[T]`` the keyframes whose pose includes the pelvis (the frames :func:`pin_pelvis` holds)."""
+    if pose_mask is None:
+        return None
+    keys = np.asarray(pose_mask, bool)
+    return keys if joint_mask is None else keys & np.asarray(joint_mask, bool)[:, 0]
 
 
 def interpolate_turn(values: np.ndarray, marked: np.ndarray, sigma: float = PIN_SIGMA_FRAMES) -> np.ndarray:
@@ -340,8 +359,9 @@ def finish_motion(
         joints = rigid_joints(joints, skeleton, shapes, seen)  # the bent chest and pelvis made rigid again
     if facing is not None and facing_mask is not None:
         joints = face_headings(joints, facing, facing_mask, skeleton, keyframes)
+    held = pelvis_keyframes(keyframes, joint_mask)
     if traj is not None and traj_mask is not None:
-        joints = pin_pelvis(joints, traj, traj_mask)
+        joints = pin_pelvis(joints, traj, traj_mask, held=held)
     targets, targeted = path_targets(joints, features, world_path, world_path_mask, body_path, body_path_mask)
     if targeted.any():
         free = None if traj_mask is None else ~np.asarray(traj_mask, bool)
@@ -350,7 +370,7 @@ def finish_motion(
             if np.linalg.norm(joints[targeted] - targets[targeted], axis=-1).max() < REACH_TOLERANCE_M:
                 break
         if traj is not None and traj_mask is not None:
-            joints = pin_pelvis(joints, traj, traj_mask)
+            joints = pin_pelvis(joints, traj, traj_mask, held=held)
     if opts.foot_cleanup and skeleton.name == "humanml3d":
         fixed = np.zeros(len(joints), bool) if keyframes is None else keyframes.copy()
         for mask in (world_path_mask, body_path_mask):

@@ -236,7 +236,8 @@ def options_from_flags(
     if optimization:
         guide = plan.guidance_config() if tau is None else plan.guidance_config(tau=tau)
     return GenerationOptions(
-        steps=plan.steps if steps is None else steps, guidance_scale=guidance_scale, seed=seed, use_controlnet=controlnet, optimization=guide,
+        steps=plan.steps if steps is None else steps, guidance_scale=guidance_scale, cfg_min_t=plan.cfg_min_t, seed=seed,
+        use_controlnet=controlnet, optimization=guide,
         foot_plant=FootPlantConfig() if foot_plant else None, foot_cleanup=foot_cleanup, progress=progress,
     )
 

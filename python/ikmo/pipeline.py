@@ -51,6 +51,9 @@ class GenerationOptions:
 
     steps: int | None = SCHEDULES[DEFAULT_SCHEDULE].steps  # None: all training steps (plain DDPM)
     guidance_scale: float = 2.5  # classifier-free guidance on the text
+    # Classifier-free guidance on the steps with t >= this only; the steps below run the
+    # conditional pass alone, half the network's work (the default schedule's, ikmo.schedules).
+    cfg_min_t: int = SCHEDULES[DEFAULT_SCHEDULE].cfg_min_t
     eta: float = 1.0  # 1: DDPM posteriors on the respaced chain; 0: deterministic DDIM
     use_controlnet: bool = True
     # The default schedule's Motion Optimization (ikmo.schedules); None: off.
@@ -239,9 +242,10 @@ class IKMoPipeline:
         x = noise().to(self.device)
         for i, t in enumerate(tqdm(schedule, desc="sampling", disable=not opts.progress, leave=False)):
             x0 = torch.zeros_like(x)
+            scale = opts.guidance_scale if t >= opts.cfg_min_t else 1.0
             for k, n in enumerate(lengths):
                 inputs = None if control_inputs is None else {name: v[k : k + 1, :n] for name, v in control_inputs.items()}
-                x0[k : k + 1, :n] = self.predict_x0(x[k : k + 1, :n], t, text[k], frame_mask[k : k + 1, :n], inputs, opts.guidance_scale)
+                x0[k : k + 1, :n] = self.predict_x0(x[k : k + 1, :n], t, text[k], frame_mask[k : k + 1, :n], inputs, scale)
             t_next = schedule[i + 1] if i + 1 < len(schedule) else -1
 
             def hook(mean: torch.Tensor, var: torch.Tensor, t: int = t, t_next: int = t_next) -> torch.Tensor:
@@ -305,6 +309,7 @@ class IKMoPipeline:
                 "seed": gen.seeds[i],
                 "steps": opts.steps,
                 "guidance_scale": opts.guidance_scale,
+                "cfg_min_t": opts.cfg_min_t,
                 "controlnet": opts.use_controlnet,
                 "optimization": guidance.to_dict() if guidance is not None else None,
                 "foot_plant": opts.foot_plant.to_dict() if opts.foot_plant is not None else None,

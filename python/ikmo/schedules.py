@@ -12,8 +12,17 @@ pelvis the finishing stage pins to its trajectory anyway (``ikmo.finish.pin_pelv
 
 Why 8 steps (the default protocol, 80 motions × 3 levels × 3 seeds, against ``full``; numbers
 in docs/benchmarks.md): no metric's point difference is worse than its margin at 8 or at 10
-steps, and none is found worse; 8 steps are 1.2× faster than 10, which makes the ≥ 8× over
-``full`` that 10 steps (≈ 7×) miss.
+steps, and none is found worse; 8 steps are 1.2× faster than 10.
+
+Why text guidance on the first five steps only (``cfg_min_t`` = 300: the steps at t = 285, 143
+and 0 run the conditional pass alone, half the network's work): against the same 8 steps with
+guidance on every step, on the same protocol, motions, seeds and noise, every metric is
+non-inferior (R-precision top-1 0.909 vs 0.908, FID 5.46 vs 5.53; the pelvis-relative
+in-between error 0.6 mm lower, a finding), and a call takes 12 % less. ``early_cap`` (fewer
+early Motion Optimization iterations per step) was tried with it and left out: at 400 a
+finished trajectory point was missed by more than 20 cm where none was before.
+``--steps N`` keeps the schedule's other settings (``ikmo generate --steps 100`` guides the
+text on its steps with t ≥ 300 only); ``--schedule full`` is the previous default whole.
 """
 
 from __future__ import annotations
@@ -32,6 +41,7 @@ class Schedule:
     name: str
     steps: int
     guidance: dict[str, Any] = field(default_factory=dict)  # GuidanceConfig overrides
+    cfg_min_t: int = 0  # classifier-free guidance on the steps with t >= this only (0: every step)
     summary: str = ""
 
     def guidance_config(self, **overrides: Any) -> GuidanceConfig:
@@ -42,8 +52,9 @@ class Schedule:
 
 
 SCHEDULES: dict[str, Schedule] = {
-    "fast": Schedule("fast", 8, {"retry_rounds": 0}, "8 sampler steps, no refinement retries (the default)"),
-    "full": Schedule("full", 100, {}, "100 sampler steps, refinement retries (the previous default)"),
+    "fast": Schedule("fast", 8, {"retry_rounds": 0}, cfg_min_t=300,
+                     summary="8 sampler steps, text guidance on the first 5, no refinement retries (the default)"),
+    "full": Schedule("full", 100, {}, summary="100 sampler steps, refinement retries (the previous default)"),
 }
 DEFAULT_SCHEDULE = "fast"
 

@@ -248,10 +248,19 @@ def _is_float(word: str) -> bool:
     return True
 
 
-def parse_bvh(text: str, source: str | os.PathLike[str] = "<string>") -> MocapClip:
-    """Parse BVH text (``source`` names the file in errors)."""
-    src = Path(source)
-    lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
+@dataclass(frozen=True)
+class ParsedBvh:
+    """A BVH file's parts: the hierarchy, the frames' channel values, the frame rate, the
+    clip they make, and the index of the first frame line (the edit keeps the text before it)."""
+
+    joints: list[_Joint]
+    values: np.ndarray
+    clip: MocapClip
+    frames_line: int
+
+
+def parse_lines(lines: list[str], src: Path) -> ParsedBvh:
+    """Parse a BVH file's lines (newlines already normalised); ``src`` names it in errors."""
     tokens = _Tokens(lines, src)
     if not tokens.items:
         raise DataError(f"{src}:1: empty file (not a BVH file)")
@@ -264,7 +273,13 @@ def parse_bvh(text: str, source: str | os.PathLike[str] = "<string>") -> MocapCl
         raise DataError(f"{src}:{next_i}: 'Frame Time' must be a positive number of seconds, got {dt:g}")
     n_channels = sum(len(j.channels) for j in joints)
     values = _parse_frames(lines, next_i, int(frames_f), n_channels, src)
-    return _build_clip(joints, values, 1.0 / dt, src)
+    return ParsedBvh(joints, values, _build_clip(joints, values, 1.0 / dt, src), next_i)
+
+
+def parse_bvh(text: str, source: str | os.PathLike[str] = "<string>") -> MocapClip:
+    """Parse BVH text (``source`` names the file in errors)."""
+    lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
+    return parse_lines(lines, Path(source)).clip
 
 
 def read_bvh(path: str | os.PathLike[str]) -> MocapClip:

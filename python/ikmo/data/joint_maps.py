@@ -274,6 +274,24 @@ BUILTIN_MAPS: tuple[JointMap, ...] = (
         ),
     ),
     JointMap(
+        name="ikmo",
+        description="ikmo's own BVH export (`ikmo export --rig default` or `smpl`): HumanML3D's 22 joint "
+        "names (pelvis, left_hip ... right_wrist)",
+        joints={name: name for name in HUMANML3D_JOINTS},
+    ),
+    JointMap(
+        name="ue5",
+        description="UE5 Mannequin bone names as ikmo's `--rig ue5` export writes them (pelvis, spine_01, "
+        "spine_03, spine_05, neck_01, head, clavicle_l, upperarm_l, thigh_l, calf_l, foot_l, ball_l ...)",
+        joints=_sided(
+            {"pelvis": "pelvis", "spine1": "spine_01", "spine2": "spine_03", "spine3": "spine_05", "neck": "neck_01",
+             "head": "head"},
+            {"left_hip": "thigh_l", "left_knee": "calf_l", "left_ankle": "foot_l", "left_foot": "ball_l",
+             "left_collar": "clavicle_l", "left_shoulder": "upperarm_l", "left_elbow": "lowerarm_l", "left_wrist": "hand_l"},
+            {"_l": "_r"},
+        ),
+    ),
+    JointMap(
         name="smpl-22",
         description="SMPL-like 22-joint names (LAFAN1, MoMask/HumanML3D BVH exports, Mixamo with or "
         "without the mixamorig: prefix): Hips, Spine, Spine1, Spine2, Neck, Head, LeftShoulder ...",

@@ -54,6 +54,10 @@ class GuidanceConfig:
     late_iters: int = 500
     late_t: int = 10
     final_iters: int = 5000  # the last step (t = 0): a refinement after the last denoiser call
+    # At most this many early iterations per sampler step (None: all those of the original
+    # steps it spans). At a fixed step size the descent settles within 100-200 iterations and
+    # then circles its targets, so a few-step chain's 1 250 per step are mostly spent circling.
+    early_cap: int | None = None
     # Sequences that still miss a target by more than ``retry_distance`` metres after the
     # refinement (a pelvis off its trajectory point, or a keyframe's mean joint error) run it
     # again, up to ``retry_rounds`` times. The descent is slow, not stuck, where early frames
@@ -84,6 +88,8 @@ class GuidanceConfig:
             raise ValueError(f"guidance smooth_frames: expected a finite width >= 0 (frames), got {self.smooth_frames}")
         if self.variance_stride < 1:
             raise ValueError(f"guidance variance_stride: expected at least 1 original step, got {self.variance_stride}")
+        if self.early_cap is not None and self.early_cap < 0:
+            raise ValueError(f"guidance early_cap: expected None or a count >= 0, got {self.early_cap}")
         if self.tau < 0 or self.early_iters < 0 or self.late_iters < 0 or self.final_iters < 0 or self.retry_rounds < 0:
             raise ValueError("guidance: tau and iteration counts must be non-negative")
         if not (math.isfinite(self.retry_distance) and self.retry_distance > 0):
@@ -182,8 +188,10 @@ class MotionOptimization:
             return cfg.final_iters
         lo = max(t if t_next is None else t_next + 1, 1)  # the original steps lo..t
         late = max(cfg.late_t - 1, 0)  # the original steps 1..late are the late block
-        early = max(0, t - max(lo, late + 1) + 1)
-        return early * cfg.early_iters + (late * cfg.late_iters if lo == 1 else 0)
+        early = max(0, t - max(lo, late + 1) + 1) * cfg.early_iters
+        if cfg.early_cap is not None:
+            early = min(early, cfg.early_cap)
+        return early + (late * cfg.late_iters if lo == 1 else 0)
 
     def annealed(self, t: int, t_next: int | None = None) -> bool:
         """Whether the step's size shrinks linearly to zero over its iterations, so the iterates

@@ -117,7 +117,7 @@ def _protocol(name: str, quick: bool, full: bool, schedule: str | None = None, *
     proto = PROTOCOLS[name]
     if schedule is not None:
         plan = get_schedule(schedule)
-        proto = replace(proto, steps=plan.steps, guidance=dict(plan.guidance))
+        proto = replace(proto, steps=plan.steps, guidance=dict(plan.guidance), cfg_min_t=plan.cfg_min_t)
     proto = proto.with_overrides(**overrides)
     if motions is not None:
         proto = replace(proto, motions=motions if motions > 0 else None)

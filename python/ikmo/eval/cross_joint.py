@@ -61,6 +61,10 @@ class CrossJointProtocol:
     bootstrap_sets: int = 200
     seed: int = 0
 
+    def generation(self) -> EvalProtocol:
+        """How the motions are sampled: ``ikmo generate``'s default schedule at ``steps`` steps."""
+        return EvalProtocol(name="cross-joint", steps=self.steps)
+
     def __post_init__(self) -> None:
         unknown = [s for s in self.settings if s not in SETTINGS]
         if unknown:
@@ -108,7 +112,7 @@ def generate_cell(pipe, ev, sample, setting: str, level: str, protocol: CrossJoi
     joints = [setting_joints(setting, skeleton, r) for r in rngs]
     controls, mask = joint_controls(sample.joints, sample.lengths, joints, level, rngs)
     seeds = [seed_of(protocol.seed, setting, level, "noise", item) for item in sample.items]
-    options = generation_options(OURS, EvalProtocol(name="cross-joint", steps=protocol.steps), seeds)
+    options = generation_options(OURS, protocol.generation(), seeds)
     gen = pipe.generate(sample.captions, sample.lengths, controls, options)
     out_joints = np.zeros_like(sample.joints)
     for i, ln in enumerate(sample.lengths):
@@ -175,7 +179,8 @@ def evaluate_cross_joint(model: str | os.PathLike[str] | None, data: str | os.Pa
     ref_emb, _ = reference_embeddings(ev, data_path, fp, protocol.seed + 7777, progress)
     ref = stats.Reference(ref_emb)
     ident = identity({"model": str(model_path.resolve()), "weights": _weights_stamp(model_path), "data": fp,
-                      "evaluator": ev.identity, "protocol": protocol.to_dict(), "items": items, "kind": "cross-joint"})
+                      "evaluator": ev.identity, "protocol": protocol.to_dict(), "items": items, "kind": "cross-joint",
+                      "generation": protocol.generation().to_dict()})  # a changed default schedule reuses no shard
     store = ShardStore(work_dir, ident)
     pipe = pipes.get(None)
     cells = [(s, lv) for s in protocol.settings for lv in protocol.levels]

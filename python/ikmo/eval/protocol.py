@@ -43,6 +43,7 @@ class EvalProtocol:
     steps: int | None = _GENERATE.steps  # sampling steps (None: the full chain)
     eta: float = 1.0
     guidance_scale: float = 2.5
+    cfg_min_t: int = _GENERATE.cfg_min_t  # classifier-free guidance on the steps with t >= this only
     # GuidanceConfig overrides: those of ``ikmo generate``'s default schedule ({}: GuidanceConfig's defaults).
     guidance: dict[str, Any] = field(default_factory=lambda: dict(_GENERATE.guidance))
     batch_size: int = 40  # motions per shard (one generate() call)
@@ -104,7 +105,7 @@ PROTOCOLS: dict[str, EvalProtocol] = {
     "quick": EvalProtocol(name="quick", motions=16, levels=("5", "25%"), seeds=1, mm_motions=0, mm_level="5"),
     "full": EvalProtocol(name="full", motions=None, levels=(*SPARSITY_LEVELS, "every10")),
     "paper": EvalProtocol(
-        name="paper", motions=None, levels=SPARSITY_LEVELS, seeds=20, steps=None, guidance={}, batch_size=32,
+        name="paper", motions=None, levels=SPARSITY_LEVELS, seeds=20, steps=None, guidance={}, cfg_min_t=0, batch_size=32,
         mm_motions=100, mm_repeats=30, mm_pairs=10,
     ),
 }

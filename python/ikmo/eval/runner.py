@@ -281,7 +281,7 @@ def generation_options(method: Method, protocol: EvalProtocol, seeds: list[int])
     optimization = None
     if method.optimization is not None:
         optimization = GuidanceConfig(**{**protocol.guidance, **method.guidance, "objective": method.optimization})
-    return GenerationOptions(steps=protocol.steps, guidance_scale=protocol.guidance_scale, eta=protocol.eta,
+    return GenerationOptions(steps=protocol.steps, guidance_scale=protocol.guidance_scale, cfg_min_t=protocol.cfg_min_t, eta=protocol.eta,
                              use_controlnet=method.use_controlnet, optimization=optimization,
                              foot_plant=FootPlantConfig() if method.foot_plant else None, seeds=seeds, progress=False)
 

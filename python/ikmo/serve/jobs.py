@@ -163,6 +163,10 @@ class JobQueue:
         with self._changed:
             for k, v in changes.items():
                 setattr(job, k, v)
+            # Only finished motions feed the busy estimate (a cancelled or failed job's time says
+            # nothing of a generation's), recorded with the state so a watcher sees both at once.
+            if changes.get("state") == "done" and job.started is not None:
+                self._durations = [*self._durations[-19:], job.finished - job.started]
             job.version += 1
             self._changed.notify_all()
 
@@ -188,9 +192,6 @@ class JobQueue:
                 self._update(job, state="failed", error=f"{type(e).__name__}: {e}", error_kind="internal", finished=time.time())
             else:
                 self._update(job, state="done", result=result, finished=time.time())
-            with self._lock:
-                assert job.started is not None and job.finished is not None
-                self._durations = [*self._durations[-19:], job.finished - job.started]
 
     def _mean_duration(self) -> float:
         return sum(self._durations) / len(self._durations) if self._durations else 10.0
