@@ -33,6 +33,25 @@ def test_a_stratified_draw_takes_one_item_per_take_in_the_sources_proportions() 
     assert stratified_items(infos, None, seed=0) == list(range(len(infos)))
 
 
+def test_a_source_filter_keeps_the_draw_inside_its_sources() -> None:
+    """The held-out-source check: a run without source a draws only b's takes, one per take;
+    with no filter the draw is the plain stratified one; a name not in the split is refused."""
+    from ikmo.errors import DataError
+    from ikmo.eval.protocol import EvalProtocol
+    from ikmo.eval.runner import select_items
+
+    infos = _infos()
+    assert select_items(infos, EvalProtocol(motions=40)) == stratified_items(infos, 40, seed=0)
+    only_b = select_items(infos, EvalProtocol(motions=16, exclude_sources=("a",)))
+    assert len(only_b) == 16 and {infos[i].source for i in only_b} == {"b"} and len({infos[i].take for i in only_b}) == 16
+    assert select_items(infos, EvalProtocol(motions=16, sources=("b",))) == only_b
+    assert {infos[i].source for i in select_items(infos, EvalProtocol(motions=None, sources=("b",)))} == {"b"}
+    with pytest.raises(DataError, match=r"\['c'\] not in the test split; its sources are \['a', 'b'\]"):
+        select_items(infos, EvalProtocol(exclude_sources=("c",)))
+    with pytest.raises(DataError, match="0 test motion"):
+        select_items(infos, EvalProtocol(sources=("a",), exclude_sources=("a",)))
+
+
 def test_shares_give_every_source_one_and_never_more_than_it_has() -> None:
     assert _shares({"a": 100, "b": 1, "c": 3}, 10) == {"a": 8, "b": 1, "c": 1}
     assert sum(_shares({"a": 5, "b": 5}, 7).values()) == 7
@@ -186,3 +205,18 @@ def test_non_inferiority_reads_the_interval_against_the_margin() -> None:
     assert non_inferiority(c("traj_err_50", 0.0, 0.0, margin=0.0)) == "non-inferior"  # both meet it exactly: a tie
     jerk = {**c("jerk", -0.5, 0.9), "judged": "distance to real"}  # closeness to real: lower distance is better
     assert non_inferiority(jerk) == "non-inferior" and non_inferiority({**jerk, "lo": 1.1, "hi": 2.0}) == "worse"
+
+
+def test_the_eval_flags_choose_levels_sources_and_smoothing() -> None:
+    """`ikmo eval --level 1 --level 2 --exclude-source bandai2 --smoothing 0`: the protocol runs
+    those levels (multimodality moves to the first, its own is not run), keeps the other
+    sources and turns the jitter removal off; the default protocol keeps its own."""
+    from ikmo.eval.cli import _protocol
+    from ikmo.eval.protocol import PROTOCOLS
+
+    flags = {"seeds": None, "steps": None, "seed": None, "motions": None, "limit": None}
+    p = _protocol("default", False, False, None, **flags, smoothing=0.0, levels=("1", "2"), sources=None, exclude_sources=("bandai2",))
+    assert (p.levels, p.mm_level, p.exclude_sources, p.smoothing) == (("1", "2"), "1", ("bandai2",), 0.0)
+    assert _protocol("default", False, False, None, **flags, smoothing=None, levels=None, sources=None, exclude_sources=None) == PROTOCOLS["default"]
+    with pytest.raises(ValueError, match="sparsity level"):
+        _protocol("default", False, False, None, **flags, smoothing=None, levels=("x",), sources=None, exclude_sources=None)

@@ -96,6 +96,7 @@ def test_progress_stream_and_status(client, spec_json) -> None:
         ({"spec": {"prompt": "walk", "length": 60}, "steps": 0}, "steps"),
         ({"spec": {"prompt": "walk", "length": 60}, "stepz": 10}, "stepz"),
         ({"spec": {"prompt": "walk", "length": 60}, "samples": 99}, "samples"),
+        ({"spec": {"prompt": "walk", "length": 60}, "smoothing": -1}, "smoothing"),
         ([1, 2], "JSON object"),
     ],
 )

@@ -3,6 +3,9 @@
 The sampler's features recover to joints whose bones stretch a little from frame to frame
 and whose planted feet may slide. Finishing makes one motion that every output agrees on:
 
+0. **Jitter removed** (:func:`ikmo.smoothing.smooth_held`, ``FinishOptions.smoothing`` > 0):
+   the recovered joints smoothed over time by a Whittaker smoother that holds the controlled
+   entries (a trajectory frame's pelvis, a keyframe's joints, joint-path targets).
 1. **Rigid fit** (:func:`rigid_joints`): the skeleton the data is built on (HumanML3D's
    target skeleton; for KIT, which ships none, the keyframes' own bone lengths), posed by
    forward kinematics with the rotations that best reproduce the sampled joints. Bone lengths are constant, so a BVH or
@@ -40,9 +43,10 @@ import torch
 from ikmo import kinematics
 from ikmo.diffusion.guidance import interpolate_sources, nearest_sources
 from ikmo.export.rig import RigSkeleton, branch_rest, fit_rig, kabsch
-from ikmo.postprocess import LEGS, fix_foot_skating
+from ikmo.postprocess import CONTACT_COLUMNS, LEGS, fix_foot_skating
 from ikmo.reach import body_to_world, reach_paths
 from ikmo.skeleton import Skeleton
+from ikmo.smoothing import SMOOTHING, smooth_held
 
 #: Rounds of bending onto joint-path targets and re-fitting the rigid skeleton, until every
 #: target is within the tolerance.
@@ -57,6 +61,7 @@ class FinishOptions:
     """Which optional finishing steps run (the rigid fit and the features always do)."""
 
     foot_cleanup: bool = True
+    smoothing: float = SMOOTHING  # λ of the jitter removal (ikmo.smoothing); 0: off
 
 
 def rest_offsets(
@@ -320,6 +325,41 @@ def path_targets(
     return targets, mask
 
 
+def held_entries(shape: tuple[int, int], traj_mask: np.ndarray | None, pose_mask: np.ndarray | None,
+                 joint_mask: np.ndarray | None, *path_masks: np.ndarray | None) -> np.ndarray:
+    """``[T, J]`` the joint positions a control fixes: the pelvis on trajectory frames, a
+    keyframe's joints (those of ``joint_mask``, all where it is None), joint-path targets."""
+    held = np.zeros(shape, bool)
+    if traj_mask is not None:
+        held[:, 0] |= np.asarray(traj_mask, bool)
+    if pose_mask is not None:
+        keyframes = np.asarray(pose_mask, bool)
+        held |= keyframes[:, None] & (True if joint_mask is None else np.asarray(joint_mask, bool))
+    for mask in path_masks:
+        if mask is not None:
+            held |= np.asarray(mask, bool)
+    return held
+
+
+#: A foot whose toe is below this height (m) is near the ground: the jitter removal leaves it
+#: where the sampler put it (twice the skating metric's 5 cm).
+NEAR_GROUND_M = 0.10
+
+
+def grounded_feet(joints: np.ndarray, contacts: np.ndarray) -> np.ndarray:
+    """``[T, J]`` the ankles and toes of a foot that is on or near the ground (a contact label
+    above 0.5, or the toe under :data:`NEAR_GROUND_M`): held by the jitter removal, which then
+    smooths the swing only. Smoothing the plants too rounded each touchdown into a slow slide:
+    on 16 test motions (λ = 1) the skating ratio went from 0.134 to 0.181, holding only the
+    labelled contacts to 0.167, with this rule to 0.136."""
+    held = np.zeros(joints.shape[:2], bool)
+    for side, (_, _, ankle, toe) in LEGS.items():
+        near = (contacts[:, list(CONTACT_COLUMNS[side])] > 0.5).any(axis=-1) | (joints[:, toe, 1] < NEAR_GROUND_M)
+        held[:, ankle] |= near
+        held[:, toe] |= near
+    return held
+
+
 def finish_motion(
     features: np.ndarray,
     skeleton: Skeleton,
@@ -353,7 +393,13 @@ def finish_motion(
     if poses is not None and keyframes is not None:
         shapes = np.asarray(poses)[keyframes]
         seen = None if joint_mask is None else np.asarray(joint_mask, bool)[keyframes]
-    joints = rigid_joints(kinematics.recover_joints(features, skeleton=skeleton), skeleton, shapes, seen)
+    joints = kinematics.recover_joints(features, skeleton=skeleton)
+    if opts.smoothing > 0:
+        fixed = held_entries(joints.shape[:2], traj_mask, keyframes, joint_mask, world_path_mask, body_path_mask)
+        if skeleton.name == "humanml3d":
+            fixed |= grounded_feet(joints, features[:, skeleton.slices.contacts])
+        joints = smooth_held(joints, fixed, opts.smoothing)
+    joints = rigid_joints(joints, skeleton, shapes, seen)
     if keyframes is not None and keyframes.any() and poses is not None:
         joints = snap_keyframes(joints, skeleton, poses, keyframes, joint_mask, traj, traj_mask)
         joints = rigid_joints(joints, skeleton, shapes, seen)  # the bent chest and pelvis made rigid again
@@ -380,4 +426,4 @@ def finish_motion(
     return features_for_joints(joints, features, skeleton), joints
 
 
-__all__ = ["LEG_JOINTS", "FinishOptions", "face_headings", "features_for_joints", "finish_motion", "pin_pelvis", "rest_offsets", "rigid_joints", "snap_keyframes", "spread"]
+__all__ = ["LEG_JOINTS", "FinishOptions", "face_headings", "features_for_joints", "finish_motion", "held_entries", "pin_pelvis", "rest_offsets", "rigid_joints", "snap_keyframes", "spread"]

@@ -20,6 +20,7 @@ from ikmo.diffusion import FootPlantConfig
 from ikmo.motion_file import MotionFile
 from ikmo.pipeline import GenerationOptions, IKMoPipeline
 from ikmo.schedules import get_schedule
+from ikmo.smoothing import SMOOTHING
 from ikmo.spec import MotionSpec
 from ikmo.utils.atomic import atomic_path
 
@@ -227,6 +228,7 @@ def options_from_flags(
     foot_plant: bool = True,
     foot_cleanup: bool = True,
     schedule: str | None = None,
+    smoothing: float = SMOOTHING,
 ) -> GenerationOptions:
     """The options of ``ikmo generate``'s flags (the guidance objective is the checkpoint's):
     the named ``schedule`` (None: the default, ``ikmo.schedules``), its step count
@@ -238,7 +240,7 @@ def options_from_flags(
     return GenerationOptions(
         steps=plan.steps if steps is None else steps, guidance_scale=guidance_scale, cfg_min_t=plan.cfg_min_t, seed=seed,
         use_controlnet=controlnet, optimization=guide,
-        foot_plant=FootPlantConfig() if foot_plant else None, foot_cleanup=foot_cleanup, progress=progress,
+        foot_plant=FootPlantConfig() if foot_plant else None, foot_cleanup=foot_cleanup, smoothing=smoothing, progress=progress,
     )
 
 

@@ -31,6 +31,7 @@ from ikmo.finish import LEG_JOINTS, FinishOptions, finish_motion
 from ikmo.model.checkpoint import Checkpoint
 from ikmo.paths import assets_dir
 from ikmo.schedules import DEFAULT_SCHEDULE, SCHEDULES, get_schedule
+from ikmo.smoothing import SMOOTHING
 from ikmo.text import TextEncoder, load_text_encoder
 
 if TYPE_CHECKING:
@@ -63,6 +64,7 @@ class GenerationOptions:
     objective: str | None = None
     foot_plant: FootPlantConfig | None = field(default_factory=FootPlantConfig)  # the sampler's last stage; None: off
     foot_cleanup: bool = True  # finishing: pin grounded feet by two-bone IK (HumanML3D)
+    smoothing: float = SMOOTHING  # finishing: λ of the jitter removal that holds the controls (ikmo.smoothing); 0: off
     seed: int = 0  # sample i draws its noise from its own generator seeded seed + i ...
     seeds: Sequence[int] | None = None  # ... unless the seeds are given, one per sample
     progress: bool = True  # a tqdm bar on stderr
@@ -193,7 +195,7 @@ class IKMoPipeline:
         features, joints = raw.copy(), raw_joints.copy()
         names = ("traj", "traj_mask", "poses", "pose_mask", "joint_mask", *controls.finish_arrays())
         arrays = {k: getattr(controls, k).cpu().numpy() for k in names}
-        finish = FinishOptions(foot_cleanup=opts.foot_cleanup)
+        finish = FinishOptions(foot_cleanup=opts.foot_cleanup, smoothing=opts.smoothing)
         for i, n in enumerate(lengths):
             row = {k: a[i, :n] for k, a in arrays.items()}
             features[i, :n], joints[i, :n] = finish_motion(raw[i, :n], self.skeleton, **row, options=finish)
@@ -314,8 +316,10 @@ class IKMoPipeline:
                 "optimization": guidance.to_dict() if guidance is not None else None,
                 "foot_plant": opts.foot_plant.to_dict() if opts.foot_plant is not None else None,
                 "foot_cleanup": opts.foot_cleanup and self.skeleton.name == "humanml3d",
+                "smoothing": opts.smoothing,
                 "rigid": True,
-                # How far finishing moved the pelvis onto its path (0 where the sampler met it).
+                # How far finishing moved the pelvis: onto its path, and the jitter removal's
+                # millimetres (0 where the sampler met the path and smoothing is off).
                 "pelvis_correction_m": float(np.linalg.norm(joints[:, 0] - gen.raw_joints[i, :, 0], axis=-1).max()),
                 "seconds_per_motion": seconds / samples,
                 "spec": spec.model_dump(mode="json"),

@@ -34,6 +34,10 @@ def eval_cmd(
     motions: int | None = typer.Option(None, "--motions", help="Test motions per level, stratified by source, one per take (0: all)."),
     schedule: str | None = typer.Option(None, "--schedule", help=f"A named schedule's steps and Motion Optimization ({schedule_help()}; default: the protocol's, ikmo generate's)."),
     steps: int | None = typer.Option(None, "--steps", help="Sampling steps (overrides the protocol and --schedule)."),
+    smoothing: float | None = typer.Option(None, "--smoothing", min=0.0, help="Finishing's jitter removal, λ (default: ikmo generate's; 0: off)."),
+    level: list[str] = typer.Option([], "--level", help="Sparsity levels to run instead of the protocol's (repeatable: 1, 2, 5, every10, 25%, 100%, ...)."),
+    source: list[str] = typer.Option([], "--source", help="Keep only the test motions of this source (repeatable; bandai2, cmu, ...)."),
+    exclude_source: list[str] = typer.Option([], "--exclude-source", help="Leave out the test motions of this source (repeatable): a held-out-source check."),
     out: Path | None = typer.Option(None, "--out", "-o", help="Folder for results.json/csv/md, the plots and the kept shards (default: eval-results/<model>)."),
     fresh: bool = typer.Option(False, "--fresh", help="Discard kept shards of an earlier run with the same settings."),
     evaluator: Path | None = typer.Option(None, "--evaluator", help="Evaluator folder from `ikmo train evaluator` (default: found by dataset)."),
@@ -73,7 +77,8 @@ def eval_cmd(
         from ikmo.eval.report import write_results
         from ikmo.eval.runner import evaluate
 
-        proto = _protocol(protocol, quick, full, schedule, seeds=seeds, steps=steps, seed=seed, motions=motions, limit=limit)
+        proto = _protocol(protocol, quick, full, schedule, seeds=seeds, steps=steps, seed=seed, motions=motions, limit=limit,
+                          smoothing=smoothing, levels=tuple(level) or None, sources=tuple(source) or None, exclude_sources=tuple(exclude_source) or None)
         methods = select_methods(ablation, rotations)
         ranks, device = from_environment(device)
         ev = load_t2m(t2m_evaluator, glove_dir=glove, stats_dir=t2m_stats) if t2m_evaluator is not None else None
@@ -113,8 +118,10 @@ def _protocol(name: str, quick: bool, full: bool, schedule: str | None = None, *
     name = "quick" if quick else "full" if full else name
     if name not in PROTOCOLS:
         raise typer.BadParameter(f"--protocol: expected one of {', '.join(PROTOCOLS)}, got {name!r}")
-    motions, limit = overrides.pop("motions"), overrides.pop("limit")
+    motions, limit, levels = overrides.pop("motions"), overrides.pop("limit"), overrides.pop("levels", None)
     proto = PROTOCOLS[name]
+    if levels:  # multimodality moves to the first level when its own is not run
+        proto = replace(proto, levels=levels, mm_level=proto.mm_level if proto.mm_level in levels else levels[0])
     if schedule is not None:
         plan = get_schedule(schedule)
         proto = replace(proto, steps=plan.steps, guidance=dict(plan.guidance), cfg_min_t=plan.cfg_min_t)

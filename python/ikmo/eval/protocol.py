@@ -26,6 +26,7 @@ from typing import Any
 
 from ikmo.control import SPARSITY_LEVELS
 from ikmo.schedules import DEFAULT_SCHEDULE, SCHEDULES
+from ikmo.smoothing import SMOOTHING
 
 #: What ``ikmo generate`` samples with: the protocols measure the motion users receive.
 _GENERATE = SCHEDULES[DEFAULT_SCHEDULE]
@@ -44,6 +45,7 @@ class EvalProtocol:
     eta: float = 1.0
     guidance_scale: float = 2.5
     cfg_min_t: int = _GENERATE.cfg_min_t  # classifier-free guidance on the steps with t >= this only
+    smoothing: float = SMOOTHING  # finishing's jitter removal, λ (ikmo.smoothing; 0: off)
     # GuidanceConfig overrides: those of ``ikmo generate``'s default schedule ({}: GuidanceConfig's defaults).
     guidance: dict[str, Any] = field(default_factory=lambda: dict(_GENERATE.guidance))
     batch_size: int = 40  # motions per shard (one generate() call)
@@ -58,6 +60,10 @@ class EvalProtocol:
     bootstrap: int = 1000  # resamples of the motions for per-motion metrics' intervals and tests
     bootstrap_sets: int = 200  # ... for FID, KID and diversity (each resample recomputes them)
     seed: int = 0
+    # The test motions' sources (``ItemInfo.source``: bandai2, cmu, ...) a run keeps; empty: all.
+    # ``exclude_sources`` drops sources: a model trained without one is judged on it alone.
+    sources: tuple[str, ...] = ()
+    exclude_sources: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         from ikmo.control import frames_for_level
@@ -83,6 +89,7 @@ class EvalProtocol:
         d = asdict(self)
         d["levels"] = list(self.levels)
         d["mm_methods"] = list(self.mm_methods)
+        d["sources"], d["exclude_sources"] = list(self.sources), list(self.exclude_sources)
         return d
 
     @classmethod
@@ -91,7 +98,7 @@ class EvalProtocol:
         if unknown:
             raise ValueError(f"protocol: unknown keys {sorted(unknown)}")
         d = dict(d)
-        for k in ("levels", "mm_methods"):
+        for k in ("levels", "mm_methods", "sources", "exclude_sources"):
             if k in d:
                 d[k] = tuple(d[k])
         return cls(**d)

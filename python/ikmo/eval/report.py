@@ -143,6 +143,16 @@ def source_table(res: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _source_filter(p: dict) -> str:
+    """The protocol's source filter in words ('' when it keeps every source)."""
+    parts = []
+    if p.get("sources"):
+        parts.append(f"only the sources {', '.join(p['sources'])}")
+    if p.get("exclude_sources"):
+        parts.append(f"without the sources {', '.join(p['exclude_sources'])}")
+    return f"; {'; '.join(parts)}" if parts else ""
+
+
 def header(res: dict[str, Any]) -> str:
     m, p, d = res.get("machine", {}), res["protocol"], res["data"]
     t = res["timing"]
@@ -155,7 +165,8 @@ def header(res: dict[str, Any]) -> str:
              f"device {m.get('device', 'cpu')}, {m.get('ranks', 1)} rank(s)).",
              f"- Protocol `{p['name']}`: {d['evaluated_items']} test motions of {d['test_items']} ({d.get('takes', '?')} takes, "
              f"{d.get('contents', '?')} distinct contents; sources {d.get('sources', {})}), levels {', '.join(p['levels'])}, "
-             f"{p['seeds']} paired seed(s), {p['steps'] or 'all'} sampling steps.",
+             f"{p['seeds']} paired seed(s), {p['steps'] or 'all'} sampling steps, jitter removal λ {p.get('smoothing', 0)}"
+             f"{_source_filter(p)}.",
              "- ± is half the 95 % bootstrap interval over the motions (seeds and levels averaged per motion; FID, KID and "
              "diversity: 1.96 standard deviations over half-samples); comparisons are paired (the same resamples for both "
              "rows), Holm-corrected over the whole report, and a finding must also exceed the margin."]

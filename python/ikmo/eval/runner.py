@@ -192,11 +192,21 @@ def _joints(features: list[np.ndarray], lengths: list[int], n_joints: int) -> np
 
 
 def select_items(infos: list[ItemInfo], protocol: EvalProtocol) -> list[int]:
-    """The test items a run evaluates: the first ``motions`` (``--limit``), a stratified
-    take-disjoint draw of ``motions``, or all."""
+    """The test items a run evaluates, among those of the protocol's sources: the first
+    ``motions`` (``--limit``), a stratified take-disjoint draw of ``motions``, or all."""
+    kept = list(range(len(infos)))
+    if protocol.sources or protocol.exclude_sources:
+        present = sorted({info.source for info in infos})
+        unknown = sorted((set(protocol.sources) | set(protocol.exclude_sources)) - set(present))
+        if unknown:
+            raise DataError(f"sources: {unknown} not in the test split; its sources are {present}")
+        kept = [i for i, info in enumerate(infos)
+                if (not protocol.sources or info.source in protocol.sources) and info.source not in protocol.exclude_sources]
+        if len(kept) < 2:
+            raise DataError(f"sources: {len(kept)} test motion(s) left of the sources {present}; evaluation needs at least 2")
     if protocol.first:
-        return list(range(min(protocol.motions or len(infos), len(infos))))
-    return stratified_items(infos, protocol.motions, protocol.seed)
+        return kept[: protocol.motions or len(kept)]
+    return [kept[i] for i in stratified_items([infos[i] for i in kept], protocol.motions, protocol.seed)]
 
 
 def _cat(parts: list[Controls]) -> Controls:
@@ -281,7 +291,7 @@ def generation_options(method: Method, protocol: EvalProtocol, seeds: list[int])
     optimization = None
     if method.optimization is not None:
         optimization = GuidanceConfig(**{**protocol.guidance, **method.guidance, "objective": method.optimization})
-    return GenerationOptions(steps=protocol.steps, guidance_scale=protocol.guidance_scale, cfg_min_t=protocol.cfg_min_t, eta=protocol.eta,
+    return GenerationOptions(steps=protocol.steps, guidance_scale=protocol.guidance_scale, cfg_min_t=protocol.cfg_min_t, eta=protocol.eta, smoothing=protocol.smoothing,
                              use_controlnet=method.use_controlnet, optimization=optimization,
                              foot_plant=FootPlantConfig() if method.foot_plant else None, seeds=seeds, progress=False)
 

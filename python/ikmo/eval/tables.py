@@ -342,7 +342,7 @@ def protocol_note(res: dict[str, Any]) -> str:
         f"({'the first ones' if p['first'] else 'stratified by source, at most one per take'}), levels {', '.join(p['levels'])}, "
         f"{p['seeds']} paired seed(s); mean over levels, ± = half the 95 % bootstrap interval over motions.",
         f"- Protocol `{p['name']}`: {p['steps'] or 'all'} sampling steps, eta {p['eta']}, text guidance {p['guidance_scale']}, "
-        f"Motion Optimization overrides {p['guidance'] or 'none'}; R-precision batches of {p['r_precision_batch']}, "
+        f"Motion Optimization overrides {p['guidance'] or 'none'}, jitter removal λ {p.get('smoothing', 0)}; R-precision batches of {p['r_precision_batch']}, "
         f"diversity over {min(p['diversity_pairs'], d['evaluated_items'])} pairs; multimodality over {p['mm_motions']} texts × "
         f"{p['mm_repeats']} samples at level {p['mm_level']} ({', '.join(p['mm_methods'])}); eval rotations up to ±{p['rotation_degrees']}°.",
         f"- Evaluator: {ev['kind']} ({ev['source']}); FID reference: {res['reference']['count']} real test motions.",

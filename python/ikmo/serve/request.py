@@ -11,6 +11,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from ikmo.errors import SpecError
 from ikmo.pipeline import GenerationOptions
 from ikmo.schedules import DEFAULT_SCHEDULE, SCHEDULES, get_schedule
+from ikmo.smoothing import SMOOTHING
 from ikmo.spec import MotionSpec
 
 MAX_SAMPLES = 16  # motions per request: a bigger batch would hold the queue for minutes
@@ -58,6 +59,7 @@ class GenerateRequest(BaseModel):
     optimization: bool = True
     foot_plant: bool = True
     foot_cleanup: bool = True
+    smoothing: float = Field(SMOOTHING, ge=0.0, le=1e4, description="finishing: λ of the jitter removal (0: off)")
     images: list[ImageKeyframe] = Field(default_factory=list, max_length=MAX_IMAGES, description="keyframes from photos")
 
     @field_validator("schedule")
@@ -102,6 +104,6 @@ class GenerateRequest(BaseModel):
         opts = options_from_flags(
             steps=self.steps, guidance_scale=self.guidance_scale, seed=self.seed, controlnet=self.controlnet,
             optimization=self.optimization, tau=self.tau, progress=False, foot_plant=self.foot_plant,
-            foot_cleanup=self.foot_cleanup, schedule=self.schedule,
+            foot_cleanup=self.foot_cleanup, schedule=self.schedule, smoothing=self.smoothing,
         )
         return replace(opts, callback=callback)

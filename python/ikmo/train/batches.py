@@ -4,6 +4,7 @@ number of DataLoader workers."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -11,6 +12,7 @@ import torch
 from torch.utils.data import Dataset
 
 from ikmo.data.dataset import MotionDataset
+from ikmo.data.retime import retime_features
 
 
 @dataclass(frozen=True)
@@ -28,7 +30,8 @@ class StepBatches(Dataset):
     longest."""
 
     def __init__(
-        self, ds: MotionDataset, batch_size: int, seed: int, sharding: Sharding, start: int, steps: int, generated_share: float = 0.0
+        self, ds: MotionDataset, batch_size: int, seed: int, sharding: Sharding, start: int, steps: int, generated_share: float = 0.0,
+        speed: tuple[float, float] | None = None, speed_share: float = 0.5,
     ) -> None:
         if batch_size % sharding.world:
             raise ValueError(f"batch_size {batch_size} must be divisible by the {sharding.world} processes")
@@ -39,6 +42,8 @@ class StepBatches(Dataset):
         self.start = start
         self.steps = steps
         self.generated_share = generated_share  # how often a clip's caption is one written from its motion
+        self.speed = speed  # (lo, hi) speed factors of the speed augmentation; None: off
+        self.speed_share = speed_share  # how often a clip is re-timed
 
     def __len__(self) -> int:
         return max(0, self.steps - self.start)
@@ -83,6 +88,9 @@ class StepBatches(Dataset):
             if self.generated_share > 0 and rng.random() < self.generated_share:
                 generated = self.ds.generated_captions(int(index))
                 caption = generated[int(rng.integers(len(generated)))] if generated else caption
+            if self.speed is not None and rng.random() < self.speed_share:
+                factor = math.exp(rng.uniform(math.log(self.speed[0]), math.log(self.speed[1])))
+                raw = retime_features(raw, factor, self.ds.skeleton)
             m = self.ds.crop_length(len(raw), rng)
             begin = int(rng.integers(0, len(raw) - m + 1))
             items.append((self.ds.normalise(raw[begin : begin + m]).astype(np.float32), caption))

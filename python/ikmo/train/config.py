@@ -20,6 +20,11 @@ class ConfigError(IkmoError, ValueError):
     """A training config file or flag is wrong."""
 
 
+#: The speed factors ``speed_augment`` may use: half to twice the clip's speed, past which a
+#: walk is no longer the walk its caption names.
+MIN_SPEED, MAX_SPEED = 0.5, 2.0
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Everything a training run needs. ``task`` is ``"base"`` or ``"control"``."""
@@ -71,6 +76,11 @@ class TrainConfig:
     # Diffusion steps drawn in training, uniform in [lo, hi) (empty: all of them): the control
     # task can train where control matters (high noise), the model issue's experiment.
     timesteps: tuple[int, ...] = ()
+    # Speed augmentation (ikmo.data.retime; HumanML3D): ``speed_share`` of the clips played at a
+    # factor drawn log-uniformly in [lo, hi] (empty: off), so the trajectory encoder sees paths
+    # at speeds no clip had.
+    speed_augment: tuple[float, ...] = ()
+    speed_share: float = 0.5
 
     def __post_init__(self) -> None:
         if self.task not in ("base", "control"):
@@ -81,6 +91,11 @@ class TrainConfig:
         object.__setattr__(self, "timesteps", tuple(int(v) for v in self.timesteps))  # a list in YAML
         if self.timesteps and not (len(self.timesteps) == 2 and 0 <= self.timesteps[0] < self.timesteps[1]):
             raise ConfigError(f"timesteps: expected [lo, hi] with 0 <= lo < hi, got {list(self.timesteps)}")
+        object.__setattr__(self, "speed_augment", tuple(float(v) for v in self.speed_augment))
+        if self.speed_augment and not (len(self.speed_augment) == 2 and MIN_SPEED <= self.speed_augment[0] <= self.speed_augment[1] <= MAX_SPEED):
+            raise ConfigError(f"speed_augment: expected [lo, hi] with {MIN_SPEED} <= lo <= hi <= {MAX_SPEED}, got {list(self.speed_augment)}")
+        if not 0.0 <= self.speed_share <= 1.0:
+            raise ConfigError(f"speed_share: expected a share in [0, 1], got {self.speed_share}")
         if not 0.0 <= self.generated_captions <= 1.0:
             raise ConfigError(f"generated_captions: expected a share in [0, 1], got {self.generated_captions}")
         if not (self.head_lr_mult > 0 and math.isfinite(self.head_lr_mult)):

@@ -186,7 +186,13 @@ def train(cfg: TrainConfig, *, progress: bool = True, on_save: Callable[[int, Pa
 
     schedule = NoiseSchedule.named(model_cfg.noise_schedule, model_cfg.diffusion_steps)
     end = min(cfg.steps, cfg.stop_at) if cfg.stop_at > 0 else cfg.steps
-    batches = StepBatches(ds, cfg.batch_size, cfg.seed, sharding, start, end, cfg.generated_captions)
+    speed = None
+    if cfg.speed_augment:
+        if skel.name != "humanml3d" or kinematics.backend() != "rust":
+            raise ConfigError(f"speed_augment: re-timing needs HumanML3D features and the Rust kinematics core "
+                              f"(here {skel.name!r}, backend {kinematics.backend()!r})")
+        speed = (cfg.speed_augment[0], cfg.speed_augment[1])
+    batches = StepBatches(ds, cfg.batch_size, cfg.seed, sharding, start, end, cfg.generated_captions, speed, cfg.speed_share)
     loader = torch.utils.data.DataLoader(
         batches, batch_size=None, shuffle=False, num_workers=cfg.num_workers, persistent_workers=False
     )

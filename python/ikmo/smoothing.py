@@ -1,0 +1,79 @@
+"""Jitter removal that keeps the controls: a Whittaker smoother with held entries.
+
+The few-step sampler's joints carry frame-to-frame jitter that real motion does not: on 16
+test motions (Motion Optimization off) the jerk was 1.9x the real motions', yet after a
+Gaussian of σ = 0.7 frames both came to the same value (0.0078 and 0.0073 m/frame³), so the
+excess sits in the highest frequencies. A plain low-pass would also move the trajectory points
+and keyframes the user gave; this one solves, per joint coordinate,
+
+    min_x  Σ_t w_t (x_t − y_t)² + λ Σ_t (Δ³x)_t²,
+
+with ``w_t = 1`` on free entries and :data:`HELD_WEIGHT` on held ones (a controlled pelvis
+frame, a keyframe's joints): the held entries stay where they are (to well under a
+millimetre), the jerk is spread over the free frames around them, and a constant-acceleration
+motion passes unchanged (its third difference is 0). The system is banded (seven
+diagonals), so one solve per joint and axis costs microseconds.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+#: The default strength λ (``ikmo generate --smoothing``), picked on the validation split (24
+#: motions, the default schedule): the jerk of the finished motions went from 2.45x the real
+#: motions' to 1.61x at λ = 1 (1.55x at 3, 1.49x at 10) with the skating ratio unchanged at 1
+#: (0.1237 → 0.1237; +0.003 at 3, +0.005 at 10); docs/benchmarks.md has the test protocol's numbers.
+SMOOTHING = 1.0
+#: The data weight of a held entry relative to a free one: large enough that it moves under
+#: a micrometre for any strength used here, small enough to keep the banded system well
+#: conditioned in float64.
+HELD_WEIGHT = 1e8
+#: Third-difference stencil.
+_D3 = np.array([-1.0, 3.0, -3.0, 1.0])
+
+
+def _penalty_bands(frames: int) -> np.ndarray:
+    """``DᵀD`` of the third-difference operator on ``frames`` samples, in the
+    ``solve_banded((3, 3), ...)`` layout ``[7, frames]``."""
+    dtd = np.zeros((frames, frames))
+    for r in range(frames - 3):
+        dtd[r : r + 4, r : r + 4] += np.outer(_D3, _D3)
+    bands = np.zeros((7, frames))
+    for k in range(-3, 4):
+        diag = np.diagonal(dtd, offset=k)
+        if k >= 0:
+            bands[3 - k, k:] = diag
+        else:
+            bands[3 - k, : frames + k] = diag
+    return bands
+
+
+def smooth_held(values: np.ndarray, held: np.ndarray | None, strength: float) -> np.ndarray:
+    """``values [T, N, ...]`` smoothed along ``T`` with ``strength`` λ (0: unchanged); the
+    entries where ``held [T, N]`` is true stay put. Motions under 4 frames are returned as
+    they are (no third difference)."""
+    if not (math.isfinite(strength) and strength >= 0):
+        raise ValueError(f"smoothing strength: expected a finite λ >= 0, got {strength}")
+    values = np.asarray(values)
+    frames = values.shape[0]
+    if strength == 0 or frames < 4:
+        return values.copy()
+    from scipy.linalg import solve_banded  # here, so the CLIs that read SMOOTHING start fast
+
+    flat = values.reshape(frames, values.shape[1], -1).astype(np.float64)
+    held = np.zeros(flat.shape[:2], bool) if held is None else np.asarray(held, bool)
+    if held.shape != flat.shape[:2]:
+        raise ValueError(f"held: expected {list(flat.shape[:2])} (frames, entries), got {list(held.shape)}")
+    penalty = strength * _penalty_bands(frames)
+    out = np.empty_like(flat)
+    for n in range(flat.shape[1]):
+        weight = np.where(held[:, n], HELD_WEIGHT, 1.0)
+        bands = penalty.copy()
+        bands[3] += weight
+        out[:, n] = solve_banded((3, 3), bands, weight[:, None] * flat[:, n], check_finite=False)
+    return out.reshape(values.shape).astype(values.dtype)
+
+
+__all__ = ["HELD_WEIGHT", "SMOOTHING", "smooth_held"]
