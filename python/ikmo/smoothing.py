@@ -17,6 +17,7 @@ diagonals), so one solve per joint and axis costs microseconds.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -34,19 +35,17 @@ HELD_WEIGHT = 1e8
 _D3 = np.array([-1.0, 3.0, -3.0, 1.0])
 
 
+@functools.lru_cache(maxsize=64)
 def _penalty_bands(frames: int) -> np.ndarray:
     """``DᵀD`` of the third-difference operator on ``frames`` samples, in the
-    ``solve_banded((3, 3), ...)`` layout ``[7, frames]``."""
-    dtd = np.zeros((frames, frames))
-    for r in range(frames - 3):
-        dtd[r : r + 4, r : r + 4] += np.outer(_D3, _D3)
+    ``solve_banded((3, 3), ...)`` layout ``[7, frames]`` (entry ``(i, j)`` at ``[3 + i − j, j]``):
+    row ``r`` of D adds ``D3[a]·D3[b]`` at ``(r + a, r + b)``."""
     bands = np.zeros((7, frames))
-    for k in range(-3, 4):
-        diag = np.diagonal(dtd, offset=k)
-        if k >= 0:
-            bands[3 - k, k:] = diag
-        else:
-            bands[3 - k, : frames + k] = diag
+    rows = frames - 3
+    for a in range(4):
+        for b in range(4):
+            bands[3 + a - b, b : b + rows] += _D3[a] * _D3[b]
+    bands.setflags(write=False)
     return bands
 
 
