@@ -48,8 +48,15 @@ def test_a_source_filter_keeps_the_draw_inside_its_sources() -> None:
     assert {infos[i].source for i in select_items(infos, EvalProtocol(motions=None, sources=("b",)))} == {"b"}
     with pytest.raises(DataError, match=r"\['c'\] not in the test split; its sources are \['a', 'b'\]"):
         select_items(infos, EvalProtocol(exclude_sources=("c",)))
-    with pytest.raises(DataError, match="0 test motion"):
-        select_items(infos, EvalProtocol(sources=("a",), exclude_sources=("a",)))
+    with pytest.raises(DataError, match=r"0 test motion\(s\) left with only \['c'\]|not in the test split"):
+        select_items(infos, EvalProtocol(sources=("c",)))
+    with pytest.raises(ValueError, match=r"\['a'\] both kept and excluded"):
+        EvalProtocol(sources=("a",), exclude_sources=("a",))
+    with pytest.raises(ValueError, match="each level once"):
+        EvalProtocol(levels=("5", "5"))
+    with pytest.raises(ValueError, match="protocol smoothing"):
+        EvalProtocol(smoothing=float("nan"))
+    assert EvalProtocol.from_dict({"name": "old"}).smoothing == 0.0  # results made before the jitter removal
 
 
 def test_shares_give_every_source_one_and_never_more_than_it_has() -> None:

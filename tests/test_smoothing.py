@@ -57,6 +57,10 @@ def test_off_short_and_bad_inputs() -> None:
     for bad in (-1.0, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="smoothing strength"):
             smooth_held(y, None, bad)
+        with pytest.raises(ValueError, match="finish smoothing"):
+            FinishOptions(smoothing=bad)
+        with pytest.raises(ValueError, match="smoothing: expected a finite strength"):
+            GenerationOptions(smoothing=bad)
     with pytest.raises(ValueError, match=r"held: expected \[10, 4\]"):
         smooth_held(y, np.zeros((10, 3), bool), 1.0)
 

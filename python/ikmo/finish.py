@@ -3,7 +3,7 @@
 The sampler's features recover to joints whose bones stretch a little from frame to frame
 and whose planted feet may slide. Finishing makes one motion that every output agrees on:
 
-0. **Jitter removed** (:func:`ikmo.smoothing.smooth_held`, ``FinishOptions.smoothing`` > 0):
+0. **Jitter removed** (:func:`ikmo.smoothing.smooth_held`, ``FinishOptions.smoothing`` > 0, HumanML3D):
    the recovered joints smoothed over time by a Whittaker smoother that holds the controlled
    entries (a trajectory frame's pelvis, a keyframe's joints, joint-path targets).
 1. **Rigid fit** (:func:`rigid_joints`): the skeleton the data is built on (HumanML3D's
@@ -46,7 +46,7 @@ from ikmo.export.rig import RigSkeleton, branch_rest, fit_rig, kabsch
 from ikmo.postprocess import CONTACT_COLUMNS, LEGS, fix_foot_skating
 from ikmo.reach import body_to_world, reach_paths
 from ikmo.skeleton import Skeleton
-from ikmo.smoothing import SMOOTHING, smooth_held
+from ikmo.smoothing import SMOOTHING, check_strength, smooth_held
 
 #: Rounds of bending onto joint-path targets and re-fitting the rigid skeleton, until every
 #: target is within the tolerance.
@@ -61,7 +61,11 @@ class FinishOptions:
     """Which optional finishing steps run (the rigid fit and the features always do)."""
 
     foot_cleanup: bool = True
-    smoothing: float = SMOOTHING  # λ of the jitter removal (ikmo.smoothing); 0: off
+    # λ of the jitter removal (ikmo.smoothing; HumanML3D, whose feet it can hold); 0: off.
+    smoothing: float = SMOOTHING
+
+    def __post_init__(self) -> None:
+        check_strength(self.smoothing, "finish smoothing")
 
 
 def rest_offsets(
@@ -394,10 +398,9 @@ def finish_motion(
         shapes = np.asarray(poses)[keyframes]
         seen = None if joint_mask is None else np.asarray(joint_mask, bool)[keyframes]
     joints = kinematics.recover_joints(features, skeleton=skeleton)
-    if opts.smoothing > 0:
+    if opts.smoothing > 0 and skeleton.name == "humanml3d":
         fixed = held_entries(joints.shape[:2], traj_mask, keyframes, joint_mask, world_path_mask, body_path_mask)
-        if skeleton.name == "humanml3d":
-            fixed |= grounded_feet(joints, features[:, skeleton.slices.contacts])
+        fixed |= grounded_feet(joints, features[:, skeleton.slices.contacts])
         joints = smooth_held(joints, fixed, opts.smoothing)
     joints = rigid_joints(joints, skeleton, shapes, seen)
     if keyframes is not None and keyframes.any() and poses is not None:

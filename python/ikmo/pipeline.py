@@ -31,7 +31,7 @@ from ikmo.finish import LEG_JOINTS, FinishOptions, finish_motion
 from ikmo.model.checkpoint import Checkpoint
 from ikmo.paths import assets_dir
 from ikmo.schedules import DEFAULT_SCHEDULE, SCHEDULES, get_schedule
-from ikmo.smoothing import SMOOTHING
+from ikmo.smoothing import SMOOTHING, check_strength
 from ikmo.text import TextEncoder, load_text_encoder
 
 if TYPE_CHECKING:
@@ -70,6 +70,9 @@ class GenerationOptions:
     progress: bool = True  # a tqdm bar on stderr
     # Called after each sampler step with (steps done, steps in all): ``ikmo serve``'s progress.
     callback: Callable[[int, int], None] | None = None
+
+    def __post_init__(self) -> None:
+        check_strength(self.smoothing, "smoothing")  # before sampling, not after it
 
     def sample_seeds(self, batch: int) -> list[int]:
         """The seed of each of ``batch`` samples."""
@@ -316,7 +319,7 @@ class IKMoPipeline:
                 "optimization": guidance.to_dict() if guidance is not None else None,
                 "foot_plant": opts.foot_plant.to_dict() if opts.foot_plant is not None else None,
                 "foot_cleanup": opts.foot_cleanup and self.skeleton.name == "humanml3d",
-                "smoothing": opts.smoothing,
+                "smoothing": opts.smoothing if self.skeleton.name == "humanml3d" else 0.0,
                 "rigid": True,
                 # How far finishing moved the pelvis: onto its path, and the jitter removal's
                 # millimetres (0 where the sampler met the path and smoothing is off).

@@ -49,12 +49,19 @@ def _penalty_bands(frames: int) -> np.ndarray:
     return bands
 
 
+def check_strength(strength: float, where: str = "smoothing") -> float:
+    """``strength`` as a float when it is a finite λ ≥ 0; a ValueError naming ``where`` otherwise."""
+    strength = float(strength)
+    if not (math.isfinite(strength) and strength >= 0):
+        raise ValueError(f"{where}: expected a finite strength λ >= 0 (0: off), got {strength}")
+    return strength
+
+
 def smooth_held(values: np.ndarray, held: np.ndarray | None, strength: float) -> np.ndarray:
     """``values [T, N, ...]`` smoothed along ``T`` with ``strength`` λ (0: unchanged); the
     entries where ``held [T, N]`` is true stay put. Motions under 4 frames are returned as
     they are (no third difference)."""
-    if not (math.isfinite(strength) and strength >= 0):
-        raise ValueError(f"smoothing strength: expected a finite λ >= 0, got {strength}")
+    strength = check_strength(strength, "smoothing strength")
     values = np.asarray(values)
     frames = values.shape[0]
     if strength == 0 or frames < 4:
@@ -75,4 +82,4 @@ def smooth_held(values: np.ndarray, held: np.ndarray | None, strength: float) ->
     return out.reshape(values.shape).astype(values.dtype)
 
 
-__all__ = ["HELD_WEIGHT", "SMOOTHING", "smooth_held"]
+__all__ = ["HELD_WEIGHT", "SMOOTHING", "check_strength", "smooth_held"]

@@ -26,7 +26,7 @@ from typing import Any
 
 from ikmo.control import SPARSITY_LEVELS
 from ikmo.schedules import DEFAULT_SCHEDULE, SCHEDULES
-from ikmo.smoothing import SMOOTHING
+from ikmo.smoothing import SMOOTHING, check_strength
 
 #: What ``ikmo generate`` samples with: the protocols measure the motion users receive.
 _GENERATE = SCHEDULES[DEFAULT_SCHEDULE]
@@ -78,6 +78,11 @@ class EvalProtocol:
             raise ValueError(f"bootstrap: need 10 <= bootstrap_sets ({self.bootstrap_sets}) <= bootstrap ({self.bootstrap})")
         if not self.levels:
             raise ValueError("levels: need at least one sparsity level")
+        if len(set(self.levels)) != len(self.levels):
+            raise ValueError(f"levels: each level once, got {list(self.levels)}")
+        if both := sorted(set(self.sources) & set(self.exclude_sources)):
+            raise ValueError(f"sources: {both} both kept and excluded")
+        check_strength(self.smoothing, "protocol smoothing")
         for level in (*self.levels, self.mm_level):
             frames_for_level(level, 196)  # raises on a malformed level
         if self.mm_motions and self.mm_level not in self.levels:
@@ -98,6 +103,7 @@ class EvalProtocol:
         if unknown:
             raise ValueError(f"protocol: unknown keys {sorted(unknown)}")
         d = dict(d)
+        d.setdefault("smoothing", 0.0)  # results made before the jitter removal existed
         for k in ("levels", "mm_methods", "sources", "exclude_sources"):
             if k in d:
                 d[k] = tuple(d[k])

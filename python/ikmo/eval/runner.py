@@ -203,7 +203,8 @@ def select_items(infos: list[ItemInfo], protocol: EvalProtocol) -> list[int]:
         kept = [i for i, info in enumerate(infos)
                 if (not protocol.sources or info.source in protocol.sources) and info.source not in protocol.exclude_sources]
         if len(kept) < 2:
-            raise DataError(f"sources: {len(kept)} test motion(s) left of the sources {present}; evaluation needs at least 2")
+            wanted = f"only {list(protocol.sources)}" if protocol.sources else f"all but {list(protocol.exclude_sources)}"
+            raise DataError(f"sources: {len(kept)} test motion(s) left with {wanted} (the split has {present}); evaluation needs at least 2")
     if protocol.first:
         return kept[: protocol.motions or len(kept)]
     return [kept[i] for i in stratified_items([infos[i] for i in kept], protocol.motions, protocol.seed)]

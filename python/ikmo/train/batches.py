@@ -88,7 +88,7 @@ class StepBatches(Dataset):
             if self.generated_share > 0 and rng.random() < self.generated_share:
                 generated = self.ds.generated_captions(int(index))
                 caption = generated[int(rng.integers(len(generated)))] if generated else caption
-            if self.speed is not None and rng.random() < self.speed_share:
+            if self.speed is not None and self.speed_share > 0 and rng.random() < self.speed_share:
                 factor = math.exp(rng.uniform(math.log(self.speed[0]), math.log(self.speed[1])))
                 raw = retime_features(raw, factor, self.ds.skeleton)
             m = self.ds.crop_length(len(raw), rng)
