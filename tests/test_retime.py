@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from ikmo import kinematics
 from ikmo.data.dataset import MotionDataset
@@ -74,13 +75,9 @@ def test_training_batches_draw_the_speed_deterministically(tmp_path: Path) -> No
     fast = StepBatches(ds, 4, 0, Sharding(), 0, 4, speed=(2.0, 2.0), speed_share=1.0)
     again = StepBatches(ds, 4, 0, Sharding(), 0, 4, speed=(2.0, 2.0), speed_share=1.0)
     a, b = fast[1], again[1]
-    assert torch_equal(a["motion"], b["motion"]) and a["caption"] == b["caption"]
+    assert torch.equal(a["motion"], b["motion"]) and a["caption"] == b["caption"]
     # Twice the speed: every clip has about half the frames to crop from.
     assert a["length"].max() <= (plain[1]["length"].max() + 1) // 2 + ds.unit_length
-
-
-def torch_equal(x, y) -> bool:
-    return bool((x == y).all())
 
 
 def test_a_run_with_speed_augmentation_trains(tmp_path: Path) -> None:

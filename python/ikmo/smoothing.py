@@ -12,7 +12,7 @@ with ``w_t = 1`` on free entries and :data:`HELD_WEIGHT` on held ones (a control
 frame, a keyframe's joints): the held entries stay where they are (to well under a
 millimetre), the jerk is spread over the free frames around them, and a constant-acceleration
 motion passes unchanged (its third difference is 0). The system is banded (seven
-diagonals), so one solve per joint and axis costs microseconds.
+diagonals): one solve per joint, its three axes together, about 6 ms for a 196-frame motion.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import numpy as np
 
 #: The default strength λ (``ikmo generate --smoothing``), picked on the validation split (24
 #: motions, the default schedule): the jerk of the finished motions went from 2.45x the real
-#: motions' to 1.61x at λ = 1 (1.55x at 3, 1.49x at 10) with the skating ratio unchanged at 1
+#: motions' to 1.61x at λ = 1 (1.55x at 3, 1.49x at 10) with the skating ratio unchanged at λ = 1
 #: (0.1237 → 0.1237; +0.003 at 3, +0.005 at 10); docs/benchmarks.md has the test protocol's numbers.
 SMOOTHING = 1.0
 #: The data weight of a held entry relative to a free one: large enough that it moves under
