@@ -1,12 +1,20 @@
-"""Foot clean-up: planted feet stop sliding, bones keep their lengths, the pelvis never moves."""
+"""Foot clean-up: planted feet stop sliding, bones keep their lengths, the pelvis never moves;
+the legs' smoothing after it lowers their jerk and keeps all of that."""
 
 from __future__ import annotations
 
+from itertools import pairwise
+from pathlib import Path
+
 import numpy as np
+import pytest
 
 from ikmo import kinematics
-from ikmo.postprocess import contact_segments, fix_foot_skating, two_bone_ik
+from ikmo.postprocess import LEGS, contact_segments, fix_foot_skating, smooth_legs, two_bone_ik
 from tests.kin_fixtures import random_motion
+
+#: (parent, child) of every leg bone: hip-knee, knee-ankle, ankle-toe.
+LEG_BONES = [(a, b) for leg in LEGS.values() for a, b in pairwise(leg)]
 
 
 def test_contact_segments() -> None:
@@ -52,3 +60,62 @@ def test_a_foot_left_behind_by_the_pelvis_is_not_lifted() -> None:
     assert lift.max() < 1e-3, lift.max()
     for a, b in ((1, 4), (4, 7), (2, 5), (5, 8)):
         np.testing.assert_allclose(np.linalg.norm(fixed[:, a] - fixed[:, b], axis=-1), np.linalg.norm(joints[:, a] - joints[:, b], axis=-1), atol=1e-5)
+
+
+@pytest.fixture(scope="module")
+def jittery_walk(shared: Path) -> tuple[np.ndarray, np.ndarray]:
+    """A real HumanML3D motion (rigid, 120 frames) and the same with 1 cm of frame-to-frame
+    jitter on the legs, re-made rigid by the foot clean-up's own IK (as finishing hands it over)."""
+    path = shared / "reference" / "humanml3d" / "new_joints" / "012314.npy"
+    if not path.is_file():
+        pytest.skip(f"needs {path}")
+    real = np.load(path)[:120].astype(np.float32)
+    rng = np.random.default_rng(5)
+    noisy = real.copy()
+    for hip, knee, ankle, toe in LEGS.values():
+        shake = rng.normal(scale=0.01, size=(len(real), 3)).astype(np.float32)
+        target = real[:, ankle] + shake
+        noisy[:, knee], noisy[:, ankle] = two_bone_ik(real[:, hip], real[:, knee], real[:, ankle], target)
+        noisy[:, toe] = noisy[:, ankle] + (real[:, toe] - real[:, ankle])
+    return real, noisy
+
+
+def _leg_jerk(joints: np.ndarray) -> float:
+    legs = [j for leg in LEGS.values() for j in leg[1:]]
+    return float(np.linalg.norm(np.diff(joints[:, legs], n=3, axis=0), axis=-1).mean())
+
+
+def test_smooth_legs_lowers_jerk_and_keeps_bones_pelvis_held_frames_and_ground(jittery_walk) -> None:
+    real, noisy = jittery_walk
+    held = np.zeros(len(noisy), bool)
+    held[[30, 31, 80]] = True
+    out = smooth_legs(noisy, 3.0, 1.0, held=held)
+    assert _leg_jerk(out) < 0.5 * _leg_jerk(noisy), (_leg_jerk(out), _leg_jerk(noisy), _leg_jerk(real))
+    # Only knees, ankles and toes move; the held frames not at all.
+    moved = [j for leg in LEGS.values() for j in leg[1:]]
+    still = [j for j in range(22) if j not in moved]
+    np.testing.assert_array_equal(out[:, still], noisy[:, still])
+    np.testing.assert_array_equal(out[held], noisy[held])
+    for a, b in LEG_BONES:
+        np.testing.assert_allclose(np.linalg.norm(out[:, a] - out[:, b], axis=-1), np.linalg.norm(noisy[:, a] - noisy[:, b], axis=-1), atol=1e-5)
+    for _, _, _, toe in LEGS.values():
+        low = noisy[:, toe, 1] < 0.05
+        # Every toe frame stays on its side of the ground line, and a low toe near where it was
+        # (the jitter is 1 cm a frame; a free toe moves by about that much).
+        np.testing.assert_array_equal(out[:, toe, 1] < 0.05, low)
+        shift = np.linalg.norm(out[low][:, toe, [0, 2]] - noisy[low][:, toe, [0, 2]], axis=-1)
+        assert shift.mean() < 0.003 and shift.max() < 0.015, (shift.mean(), shift.max())
+
+
+def test_the_clean_up_smooths_only_when_asked_and_rejects_bad_strengths(jittery_walk) -> None:
+    _, noisy = jittery_walk
+    plain = fix_foot_skating(noisy)
+    smoothed = fix_foot_skating(noisy, smoothing=3.0, knee_smoothing=1.0)
+    np.testing.assert_array_equal(fix_foot_skating(noisy, smoothing=0.0, knee_smoothing=5.0), plain)
+    assert _leg_jerk(smoothed) < 0.6 * _leg_jerk(plain)
+    assert kinematics.skating_ratio(smoothed) <= kinematics.skating_ratio(plain) + 0.02
+    for bad in (-1.0, float("nan")):
+        with pytest.raises(ValueError, match="foot smoothing"):
+            fix_foot_skating(noisy, smoothing=bad)
+        with pytest.raises(ValueError, match="knee smoothing"):
+            fix_foot_skating(noisy, smoothing=1.0, knee_smoothing=bad)

@@ -13,14 +13,39 @@ from ikmo.eval.realism import jerk
 from ikmo.finish import FinishOptions, finish_motion, grounded_feet, held_entries
 from ikmo.pipeline import GenerationOptions, IKMoPipeline
 from ikmo.skeleton import HUMANML3D
-from ikmo.smoothing import HELD_WEIGHT, SMOOTHING, smooth_held
+from ikmo.smoothing import HELD_WEIGHT, SMOOTHING, smooth_held, smooth_keeping_side, whittaker
 
 
-def _dense_reference(y: np.ndarray, held: np.ndarray, strength: float) -> np.ndarray:
-    """``argmin Σ w (x − y)² + λ ‖D³x‖²`` by the dense normal equations, D³ from numpy's diff."""
+def _dense_reference(y: np.ndarray, held: np.ndarray, strength: float, weights: np.ndarray | None = None) -> np.ndarray:
+    """``argmin Σ w (x − y)² + λ ‖D³x‖²`` by the dense normal equations, D³ from numpy's diff;
+    ``w`` is :data:`HELD_WEIGHT` on ``held`` entries and 1 elsewhere, or ``weights``."""
     d3 = np.diff(np.eye(len(y)), n=3, axis=0)
-    w = np.diag(np.where(held, HELD_WEIGHT, 1.0))
+    w = np.diag(np.where(held, HELD_WEIGHT, 1.0) if weights is None else weights)
     return np.linalg.solve(w + strength * d3.T @ d3, w @ y)
+
+
+def test_weighted_smoothing_matches_the_dense_normal_equations() -> None:
+    rng = np.random.default_rng(6)
+    y = rng.normal(size=(30, 3))
+    weights = rng.uniform(0.5, 300.0, size=(30, 3))
+    out = whittaker(y, weights, 2.0)
+    shared = whittaker(y, weights[:, 0], 2.0)  # one weight column for all: one solve
+    for c in range(3):
+        np.testing.assert_allclose(out[:, c], _dense_reference(y[:, c], None, 2.0, weights[:, c]), atol=1e-9)
+        np.testing.assert_allclose(shared[:, c], _dense_reference(y[:, c], None, 2.0, weights[:, 0]), atol=1e-9)
+
+
+def test_keeping_sides_holds_the_frames_the_smoother_would_carry_across() -> None:
+    """A foot's height with a sharp dip to the ground: plain smoothing spreads the dip over
+    frames that were in the air and carries some of them under the line; keeping sides does not."""
+    height = np.full(40, 0.20)
+    height[18:22] = 0.02
+    weights = np.ones(40)
+    plain = whittaker(height[:, None], weights, 5.0)[:, 0]
+    assert ((plain < 0.05) != (height < 0.05)).any()
+    kept = smooth_keeping_side(height, weights, 5.0, 0.05)
+    np.testing.assert_array_equal(kept < 0.05, height < 0.05)
+    assert np.abs(np.diff(kept, 3)).sum() < np.abs(np.diff(height, 3)).sum()
 
 
 def test_the_smoother_matches_the_dense_normal_equations() -> None:

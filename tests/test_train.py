@@ -44,6 +44,36 @@ def test_base_training_writes_checkpoint_log_and_plot(dataset, tmp_path) -> None
     assert Checkpoint.load(result.final).kind == "base"
 
 
+def test_a_non_finite_step_is_skipped_and_a_run_of_them_stops_with_finite_weights(dataset, tmp_path, monkeypatch) -> None:
+    """One step whose loss is NaN makes no update (the weights stay finite, the log counts it);
+    ten in a row stop the run with an error, and the state it saved before is finite."""
+    import csv
+
+    from ikmo.errors import NonFiniteError
+    from ikmo.train import loop
+
+    real_mse, calls, poisoned = loop._masked_mse, [0], set()
+
+    def mse(*args, **kwargs):
+        calls[0] += 1
+        value = real_mse(*args, **kwargs)
+        return value * float("nan") if calls[0] in poisoned else value
+
+    monkeypatch.setattr(loop, "_masked_mse", mse)
+    poisoned.add(3)
+    result = train(_cfg(dataset, tmp_path / "one"), progress=False)
+    assert all(torch.isfinite(v).all() for v in _weights(result.final).values())
+    with (tmp_path / "one" / "log.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["skipped_steps"]) for r in rows] == [0, 1, 1, 1]
+    calls[0] = 0
+    poisoned.clear()
+    poisoned.update(range(5, 100))
+    with pytest.raises(NonFiniteError, match="10 steps in a row up to step 13"):
+        train(_cfg(dataset, tmp_path / "many", steps=20), progress=False)
+    assert all(torch.isfinite(v).all() for v in _weights(tmp_path / "many" / "last").values())
+
+
 def test_resume_gives_identical_weights(dataset, tmp_path) -> None:
     straight = train(_cfg(dataset, tmp_path / "a", steps=8, num_workers=2), progress=False)
     cut = train(_cfg(dataset, tmp_path / "b", steps=8, stop_at=4), progress=False)  # "interrupted" after 4 steps

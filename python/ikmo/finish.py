@@ -25,7 +25,9 @@ and whose planted feet may slide. Finishing makes one motion that every output a
    the sampler's heading; the skeleton fitted again and the pelvis pinned again after it.
 6. **Foot clean-up** (:func:`ikmo.postprocess.fix_foot_skating`, HumanML3D): grounded feet
    pinned by two-bone IK, which keeps bone lengths; the pelvis, keyframe frames and frames
-   with a path target on a leg do not move.
+   with a path target on a leg do not move. With the jitter removal on, the legs are then
+   smoothed (:func:`ikmo.postprocess.smooth_legs`: the feet at :data:`LEG_SMOOTHING` times λ, the
+   knees at λ), planted feet kept where they were pinned.
 7. **Features from the final joints** (:func:`features_for_joints`): the sampler's heading;
    the root velocities and height, root-relative positions and local velocities recomputed
    from the final joints in that heading; rotations and contacts from HumanML3D's
@@ -52,6 +54,11 @@ from ikmo.smoothing import SMOOTHING, check_strength, smooth_held
 #: target is within the tolerance.
 REACH_ROUNDS = 4
 REACH_TOLERANCE_M = 0.005
+#: The feet's smoothing strength in the foot clean-up, relative to the body's λ: the pinned
+#: feet carried 4x the real motions' jerk, the body under 1x after step 0. Picked on the
+#: validation split (24 motions; finished jerk 1.02x the real motions' at 3, 1.03x at 1; the
+#: skating ratio 0.131 and 0.132, 0.124 without the legs smoothed).
+LEG_SMOOTHING = 3.0
 #: The joints foot clean-up moves (HumanML3D's hips, knees, ankles and toes).
 LEG_JOINTS: tuple[int, ...] = tuple(sorted(j for leg in LEGS.values() for j in leg))
 
@@ -61,7 +68,8 @@ class FinishOptions:
     """Which optional finishing steps run (the rigid fit and the features always do)."""
 
     foot_cleanup: bool = True
-    # λ of the jitter removal (ikmo.smoothing; HumanML3D, whose feet it can hold); 0: off.
+    # λ of the jitter removal (ikmo.smoothing; HumanML3D, whose feet it can hold) and of the legs'
+    # smoothing after the foot clean-up (LEG_SMOOTHING λ for the feet, λ for the knees); 0: both off.
     smoothing: float = SMOOTHING
 
     def __post_init__(self) -> None:
@@ -425,8 +433,9 @@ def finish_motion(
         for mask in (world_path_mask, body_path_mask):
             if mask is not None:
                 fixed |= np.asarray(mask, bool)[:, list(LEG_JOINTS)].any(axis=-1)
-        joints = fix_foot_skating(joints, features[:, skeleton.slices.contacts], skeleton=skeleton, fixed=fixed)
+        joints = fix_foot_skating(joints, features[:, skeleton.slices.contacts], skeleton=skeleton, fixed=fixed,
+                                  smoothing=LEG_SMOOTHING * opts.smoothing, knee_smoothing=opts.smoothing)
     return features_for_joints(joints, features, skeleton), joints
 
 
-__all__ = ["LEG_JOINTS", "FinishOptions", "face_headings", "features_for_joints", "finish_motion", "held_entries", "pin_pelvis", "rest_offsets", "rigid_joints", "snap_keyframes", "spread"]
+__all__ = ["LEG_JOINTS", "LEG_SMOOTHING", "FinishOptions", "face_headings", "features_for_joints", "finish_motion", "held_entries", "pin_pelvis", "rest_offsets", "rigid_joints", "snap_keyframes", "spread"]

@@ -64,7 +64,7 @@ class GenerationOptions:
     objective: str | None = None
     foot_plant: FootPlantConfig | None = field(default_factory=FootPlantConfig)  # the sampler's last stage; None: off
     foot_cleanup: bool = True  # finishing: pin grounded feet by two-bone IK (HumanML3D)
-    smoothing: float = SMOOTHING  # finishing: λ of the jitter removal that holds the controls (ikmo.smoothing); 0: off
+    smoothing: float = SMOOTHING  # finishing: λ of the jitter removal (ikmo.smoothing) and the legs' smoothing; 0: off
     seed: int = 0  # sample i draws its noise from its own generator seeded seed + i ...
     seeds: Sequence[int] | None = None  # ... unless the seeds are given, one per sample
     progress: bool = True  # a tqdm bar on stderr

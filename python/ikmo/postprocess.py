@@ -5,6 +5,11 @@ Diffusion models predict foot-contact labels (feature dims 259:263) alongside th
 but the recovered joints of a small model often let a planted foot drift. For each contact
 segment the foot is held at its mean position, blended in and out over a few frames; the
 knee moves to keep the thigh and shin lengths, in the plane the original knee chose.
+
+Then (``smoothing`` > 0, :func:`smooth_legs`) the legs are smoothed over time: the pinning keeps
+the sampler's jitter in the feet's height and in the foot's own angle, and its linear blends and
+the knee solve add more (on the validation split the finished motions' feet had 4x the real
+motions' jerk and the knees 3x, the rest of the body under 1x).
 """
 
 from __future__ import annotations
@@ -12,10 +17,19 @@ from __future__ import annotations
 import numpy as np
 
 from ikmo.skeleton import HUMANML3D, Skeleton, resolve
+from ikmo.smoothing import HELD_WEIGHT, check_strength, smooth_keeping_side, whittaker
 
 # HumanML3D legs: (hip, knee, ankle, toe) per side, and the contact feature of the ankle.
 LEGS = {"left": (1, 4, 7, 10), "right": (2, 5, 8, 11)}
 CONTACT_COLUMNS = {"left": (0, 1), "right": (2, 3)}  # ankle, toe columns of the contact features
+#: Share of a leg's full length (thigh + shin) the clean-up may stretch it to: a straight leg
+#: has no knee direction to solve.
+REACH_SHARE = 0.999
+#: Data weight of a low foot's horizontal position in :func:`smooth_legs` (a free entry has
+#: 1): the swing is smoothed, a foot on the ground stays where the pinning put it. Picked on
+#: the validation split (24 motions): at 1 the skating ratio rose from 0.124 to 0.144, at 300
+#: to 0.131, with the jerk 1.0x and 1.02x the real motions'.
+LOW_FOOT_WEIGHT = 300.0
 
 
 def contact_segments(contact: np.ndarray, min_frames: int = 2) -> list[tuple[int, int]]:
@@ -79,17 +93,16 @@ def _blend_toes(toe: np.ndarray, anchor: np.ndarray, weight: np.ndarray) -> np.n
     return target
 
 
-def _reachable_weights(toe: np.ndarray, anchor: np.ndarray, foot: np.ndarray, hip: np.ndarray, reach: np.ndarray,
-                       weight: np.ndarray) -> np.ndarray:
-    """Per frame (``[N, 3]`` toes, foot offsets and hips, ``[N]`` reaches and weights) the
-    largest blend weight ``≤ weight`` whose ankle target (the blended toe minus the foot's
-    offset) the leg can still reach from the hip, found by bisection on all frames at once;
-    ``w = 0``, the original ankle, always can. Where the pelvis has travelled too far from a
-    pinned foot, pinning it fully would stretch the leg toward the anchor and lift the foot
-    off the ground; the foot slides a little instead."""
+def _reachable_weights(start: np.ndarray, goal: np.ndarray, hip: np.ndarray, reach: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """Per frame the largest blend weight ``≤ weight [N]`` whose ankle target
+    ``start + w (goal − start)`` (``[N, 3]`` each) the leg can still reach from ``hip [N, 3]``
+    (``reach [N]``), found by bisection on all frames at once; ``w = 0``, the original ankle
+    ``start``, always can. Where the pelvis has travelled too far from a pinned foot, pinning
+    it fully would stretch the leg toward the anchor and lift the foot off the ground; the foot
+    slides a little instead."""
 
     def reachable(w: np.ndarray) -> np.ndarray:
-        return np.linalg.norm(_blend_toes(toe, anchor, w) - foot - hip, axis=-1) <= reach
+        return np.linalg.norm(start + w[:, None] * (goal - start) - hip, axis=-1) <= reach
 
     lo, hi = np.zeros_like(weight), weight.copy()
     done = reachable(weight)
@@ -98,6 +111,10 @@ def _reachable_weights(toe: np.ndarray, anchor: np.ndarray, foot: np.ndarray, hi
         ok = reachable(mid)
         lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
     return np.where(done, weight, lo)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
 
 
 def held_weights(frames: int, fixed: np.ndarray | None, blend: int) -> np.ndarray:
@@ -113,6 +130,59 @@ def held_weights(frames: int, fixed: np.ndarray | None, blend: int) -> np.ndarra
     return np.clip(distance / (blend + 1), 0.0, 1.0)
 
 
+def smooth_legs(
+    joints: np.ndarray, strength: float, knee_strength: float, *, held: np.ndarray | None = None, height: float = 0.05
+) -> np.ndarray:
+    """``[T, 22, 3]`` the legs of ``joints`` smoothed over time, bone lengths and the pelvis kept;
+    the ``held [T]`` frames (keyframes) stay exactly as they are.
+
+    Per leg: the toe and the ankle are smoothed (Whittaker, ``strength``), a low toe's
+    horizontal position weighted by :data:`LOW_FOOT_WEIGHT` so a planted foot stays planted and
+    its height kept on its side of ``height`` (:func:`~ikmo.smoothing.smooth_keeping_side`, so no
+    lifted frame of a moving foot is carried to the ground); the ankle is placed at the foot's
+    length from the smoothed toe, toward the smoothed ankle, as far as the leg reaches; the knee
+    is solved (two-bone IK), then smoothed too (``knee_strength``): near full extension the
+    solved knee swings centimetres for a millimetre of hip-to-ankle distance, which gave the
+    knees 3x the real motions' jerk. The smoothed knee is put back at the thigh's length from
+    the hip and the ankle at the shin's from it, toward its target."""
+    out = np.array(joints, np.float64, copy=True)
+    frames = out.shape[0]
+    if frames < 4:
+        return out.astype(np.float32)
+    kept = np.zeros(frames, bool) if held is None else np.asarray(held, bool)
+    free = np.where(kept, HELD_WEIGHT, 1.0)
+    for hip, knee, ankle, toe in LEGS.values():
+        low = out[:, toe, 1] < height
+        toe_weights = np.ones((frames, 3))
+        toe_weights[:, 0] = toe_weights[:, 2] = np.where(low, LOW_FOOT_WEIGHT, 1.0)
+        toe_weights[kept] = HELD_WEIGHT
+        toe_goal = whittaker(out[:, toe], toe_weights, strength)
+        toe_goal[:, 1] = smooth_keeping_side(out[:, toe, 1], toe_weights[:, 1], strength, height)
+        thigh = np.linalg.norm(out[:, knee] - out[:, hip], axis=-1, keepdims=True)
+        shin = np.linalg.norm(out[:, ankle] - out[:, knee], axis=-1, keepdims=True)
+        foot = np.linalg.norm(out[:, toe] - out[:, ankle], axis=-1, keepdims=True)
+        ankle_goal = toe_goal + foot * _unit(whittaker(out[:, ankle], free, strength) - toe_goal)
+        w = _reachable_weights(out[:, ankle], ankle_goal, out[:, hip], REACH_SHARE * (thigh + shin)[:, 0],
+                               np.where(kept, 0.0, 1.0))
+        target = out[:, ankle] + w[:, None] * (ankle_goal - out[:, ankle])
+        toe_goal = out[:, toe] + w[:, None] * (toe_goal - out[:, toe])
+        new_knee, new_ankle = two_bone_ik(out[:, hip], out[:, knee], out[:, ankle], target)
+        new_toe = new_ankle + foot * _unit(toe_goal - new_ankle)
+        if knee_strength > 0:
+            smooth_knee = out[:, hip] + thigh * _unit(whittaker(new_knee, free, knee_strength) - out[:, hip])
+            smooth_ankle = smooth_knee + shin * _unit(target - smooth_knee)
+            smooth_toe = smooth_ankle + foot * _unit(toe_goal - smooth_ankle)
+            # The smoothed knee moves the ankle off its target by millimetres; where that would
+            # carry the toe across the ground line, the frame keeps the solved knee.
+            ok = ((smooth_toe[:, 1] < height) == low)[:, None]
+            new_knee, new_ankle, new_toe = (np.where(ok, a, b) for a, b in
+                                            ((smooth_knee, new_knee), (smooth_ankle, new_ankle), (smooth_toe, new_toe)))
+        # A leg at its reach (blend weight under 1) can still put the toe across: that frame stays.
+        move = ~kept & ((new_toe[:, 1] < height) == low)
+        out[move, knee], out[move, ankle], out[move, toe] = new_knee[move], new_ankle[move], new_toe[move]
+    return out.astype(np.float32)
+
+
 def fix_foot_skating(
     joints: np.ndarray,
     contacts: np.ndarray | None = None,
@@ -122,6 +192,8 @@ def fix_foot_skating(
     blend: int = 3,
     min_frames: int = 2,
     fixed: np.ndarray | None = None,
+    smoothing: float = 0.0,
+    knee_smoothing: float = 0.0,
 ) -> np.ndarray:
     """Joints ``[T, 22, 3]`` with planted feet held still. ``contacts [T, 4]`` are the predicted
     contact labels (left ankle, left toe, right ankle, right toe; > 0.5 = contact); a foot also
@@ -133,7 +205,10 @@ def fix_foot_skating(
 
     ``fixed [T]`` marks frames that must not move (keyframes): they are left exactly as they
     are, and the pinning fades out over the ``blend`` frames before and after each, so a foot
-    is not pulled away from a keyframe's pose and snapped back."""
+    is not pulled away from a keyframe's pose and snapped back.
+
+    ``smoothing`` and ``knee_smoothing`` > 0: the legs are then smoothed with these strengths
+    (:func:`smooth_legs`; the ``fixed`` frames held)."""
     skel = resolve(skeleton)
     if skel.name != "humanml3d":
         raise ValueError("foot clean-up supports the HumanML3D skeleton")
@@ -159,13 +234,16 @@ def fix_foot_skating(
             # this one's result, so segments run in order.
             foot = out[t, toe] - out[t, ankle]
             reach = np.linalg.norm(out[t, knee] - out[t, hip], axis=-1) + np.linalg.norm(out[t, ankle] - out[t, knee], axis=-1)
-            w = _reachable_weights(out[t, toe], anchor, foot, out[t, hip], 0.999 * reach, w)
+            w = _reachable_weights(out[t, ankle], _blend_toes(out[t, toe], anchor, np.ones(len(t))) - foot, out[t, hip],
+                                   REACH_SHARE * reach, w)
             toe_target = _blend_toes(out[t, toe], anchor, w)
             new_knee, new_ankle = two_bone_ik(out[t, hip], out[t, knee], out[t, ankle], toe_target - foot)
             out[t, knee] = new_knee
             out[t, ankle] = new_ankle
             out[t, toe] = new_ankle + foot
+    if check_strength(smoothing, "foot smoothing") > 0:
+        return smooth_legs(out, smoothing, check_strength(knee_smoothing, "knee smoothing"), held=hold == 0, height=height)
     return out.astype(np.float32)
 
 
-__all__ = ["contact_segments", "fix_foot_skating", "held_weights", "planted_frames", "two_bone_ik"]
+__all__ = ["LOW_FOOT_WEIGHT", "REACH_SHARE", "contact_segments", "fix_foot_skating", "held_weights", "planted_frames", "smooth_legs", "two_bone_ik"]

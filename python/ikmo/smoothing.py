@@ -57,6 +57,48 @@ def check_strength(strength: float, where: str = "smoothing") -> float:
     return strength
 
 
+def whittaker(values: np.ndarray, weights: np.ndarray, strength: float) -> np.ndarray:
+    """``[T, C]`` float64: each column of ``values [T, C]`` smoothed along ``T``, minimising
+    ``Σ_t w_t (x_t − y_t)² + λ Σ_t (Δ³x)_t²`` with the data weights ``weights``: ``[T]``, shared
+    by the columns (one banded solve for all of them), or ``[T, C]``. :data:`HELD_WEIGHT` holds
+    an entry, 1 lets it move freely, values between pull it back partly. ``strength`` > 0 and
+    ``T`` >= 4 (the callers check)."""
+    from scipy.linalg import solve_banded  # here, so the CLIs that read SMOOTHING start fast
+
+    values = np.asarray(values, np.float64)
+    weights = np.asarray(weights, np.float64)
+    penalty = strength * _penalty_bands(values.shape[0])
+
+    def solve(w: np.ndarray, y: np.ndarray) -> np.ndarray:
+        bands = penalty.copy()
+        bands[3] += w
+        return solve_banded((3, 3), bands, w[:, None] * y, check_finite=False)
+
+    if weights.ndim == 1:
+        return solve(weights, values)
+    return np.concatenate([solve(weights[:, c], values[:, c : c + 1]) for c in range(values.shape[1])], axis=1)
+
+
+def smooth_keeping_side(values: np.ndarray, weights: np.ndarray, strength: float, line: float, rounds: int = 4) -> np.ndarray:
+    """``[T]`` float64: ``values [T]`` smoothed as :func:`whittaker` does, except that a frame the
+    smoothing would carry across ``line`` (from below to above or back) is held where it was
+    and the rest solved again (up to ``rounds`` times). For a foot's height about the ground
+    line: the smoother changes how a foot moves, not on which frames it is on the ground.
+    Smoothing the toe's height freely carried lifted frames under 5 cm, and each such frame of
+    a moving foot counts as skating (on the validation split the skating ratio went from 0.124
+    to 0.155; with the sides kept, 0.131)."""
+    values = np.asarray(values, np.float64)
+    weights = np.array(weights, np.float64, copy=True)
+    below = values < line
+    for _ in range(rounds):
+        out = whittaker(values[:, None], weights, strength)[:, 0]
+        crossed = ((out < line) != below) & (weights < HELD_WEIGHT)
+        if not crossed.any():
+            break
+        weights[crossed] = HELD_WEIGHT
+    return out
+
+
 def smooth_held(values: np.ndarray, held: np.ndarray | None, strength: float) -> np.ndarray:
     """``values [T, N, ...]`` smoothed along ``T`` with ``strength`` λ (0: unchanged); the
     entries where ``held [T, N]`` is true stay put. Motions under 4 frames are returned as
@@ -66,20 +108,14 @@ def smooth_held(values: np.ndarray, held: np.ndarray | None, strength: float) ->
     frames = values.shape[0]
     if strength == 0 or frames < 4:
         return values.copy()
-    from scipy.linalg import solve_banded  # here, so the CLIs that read SMOOTHING start fast
-
     flat = values.reshape(frames, values.shape[1], -1).astype(np.float64)
     held = np.zeros(flat.shape[:2], bool) if held is None else np.asarray(held, bool)
     if held.shape != flat.shape[:2]:
         raise ValueError(f"held: expected {list(flat.shape[:2])} (frames, entries), got {list(held.shape)}")
-    penalty = strength * _penalty_bands(frames)
     out = np.empty_like(flat)
     for n in range(flat.shape[1]):
-        weight = np.where(held[:, n], HELD_WEIGHT, 1.0)
-        bands = penalty.copy()
-        bands[3] += weight
-        out[:, n] = solve_banded((3, 3), bands, weight[:, None] * flat[:, n], check_finite=False)
+        out[:, n] = whittaker(flat[:, n], np.where(held[:, n], HELD_WEIGHT, 1.0), strength)
     return out.reshape(values.shape).astype(values.dtype)
 
 
-__all__ = ["HELD_WEIGHT", "SMOOTHING", "check_strength", "smooth_held"]
+__all__ = ["HELD_WEIGHT", "SMOOTHING", "check_strength", "smooth_held", "smooth_keeping_side", "whittaker"]

@@ -34,7 +34,7 @@ def eval_cmd(
     motions: int | None = typer.Option(None, "--motions", help="Test motions per level, stratified by source, one per take (0: all)."),
     schedule: str | None = typer.Option(None, "--schedule", help=f"A named schedule's steps and Motion Optimization ({schedule_help()}; default: the protocol's, ikmo generate's)."),
     steps: int | None = typer.Option(None, "--steps", help="Sampling steps (overrides the protocol and --schedule)."),
-    smoothing: float | None = typer.Option(None, "--smoothing", min=0.0, max=1e4, help="Finishing's jitter removal, λ (default: ikmo generate's; 0: off)."),
+    smoothing: float | None = typer.Option(None, "--smoothing", min=0.0, max=1e4, help="Finishing's jitter removal and legs' smoothing, λ (default: ikmo generate's; 0: off)."),
     level: list[str] = typer.Option([], "--level", help="Sparsity levels to run instead of the protocol's (repeatable: 1, 2, 5, every10, 25%, 100%, ...)."),
     source: list[str] = typer.Option([], "--source", help="Keep only the test motions of this source (repeatable; bandai2, cmu, ...)."),
     exclude_source: list[str] = typer.Option([], "--exclude-source", help="Leave out the test motions of this source (repeatable): a held-out-source check."),

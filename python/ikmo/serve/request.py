@@ -59,7 +59,7 @@ class GenerateRequest(BaseModel):
     optimization: bool = True
     foot_plant: bool = True
     foot_cleanup: bool = True
-    smoothing: float = Field(SMOOTHING, ge=0.0, le=1e4, description="finishing: λ of the jitter removal (0: off)")
+    smoothing: float = Field(SMOOTHING, ge=0.0, le=1e4, description="finishing: λ of the jitter removal and of the legs' smoothing after the foot clean-up (0: both off)")
     images: list[ImageKeyframe] = Field(default_factory=list, max_length=MAX_IMAGES, description="keyframes from photos")
 
     @field_validator("schedule")

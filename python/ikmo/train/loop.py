@@ -25,7 +25,7 @@ from ikmo import kinematics
 from ikmo.control import encoder_inputs, sample_training_controls
 from ikmo.data.dataset import MotionDataset
 from ikmo.diffusion import NoiseSchedule
-from ikmo.errors import CheckpointError
+from ikmo.errors import CheckpointError, NonFiniteError
 from ikmo.model import PRESETS, ControlConfig, ModelConfig, MotionControlNet, MotionDenoiser
 from ikmo.model.checkpoint import Checkpoint
 from ikmo.text import load_text_encoder
@@ -37,6 +37,10 @@ from ikmo.utils.atomic import atomic_path
 
 LAST = "last"
 FINAL = "final"
+#: Consecutive steps with a non-finite loss or gradient after which a run stops. A single one is
+#: skipped (no update): one step's NaN at step 2 343 of a speed-augmented run (2026-12-18) went
+#: into AdamW's moments and every later checkpoint, 40 minutes of them, was NaN.
+MAX_NONFINITE_STEPS = 10
 
 
 @dataclass
@@ -219,6 +223,7 @@ def train(cfg: TrainConfig, *, progress: bool = True, on_save: Callable[[int, Pa
     bar = tqdm(total=cfg.steps, initial=start, desc=f"train {cfg.task}", disable=not (progress and main), dynamic_ncols=True)
     module.train()
     running, last_loss, t0 = 0.0, float("nan"), time.time()
+    logged_steps = nonfinite = skipped = 0  # finite steps since the last log row; non-finite ones in a row, in all
     frames, t_log = 0, time.time()  # real (unpadded) training frames since the last log row, and when it was
     stopped_at: int | None = None
 
@@ -287,11 +292,23 @@ def train(cfg: TrainConfig, *, progress: bool = True, on_save: Callable[[int, Pa
             if probe is None:
                 probe = diagnostics.ControlProbe(cfg.data, encoder, control_cfg, schedule, mean, std, seed=cfg.seed)
             found |= probe.measure(base, module)
-        if cfg.grad_clip > 0:
-            torch.nn.utils.clip_grad_norm_(trainable, cfg.grad_clip)
-        optimizer.step()
-        last_loss = float(loss.detach())
-        running += last_loss
+        grad_norm = torch.nn.utils.clip_grad_norm_(trainable, cfg.grad_clip if cfg.grad_clip > 0 else math.inf)
+        step_loss = float(loss.detach())
+        if math.isfinite(step_loss) and bool(torch.isfinite(grad_norm)):
+            optimizer.step()
+            nonfinite = 0
+            last_loss = step_loss
+            running += step_loss
+            logged_steps += 1
+        else:
+            nonfinite += 1
+            skipped += 1
+            clips = [ds.ids[int(i)] for i in batches.indices(step)]
+            print(f"warning: step {step}: loss {step_loss}, gradient norm {float(grad_norm)}: not finite, step skipped "
+                  f"(clips {', '.join(clips)})")
+            if nonfinite >= MAX_NONFINITE_STEPS:
+                raise NonFiniteError(f"training {out}: {nonfinite} steps in a row up to step {step} had a non-finite loss or "
+                                     f"gradient; the last saved state ({last_dir}) has only finite weights")
         frames += int(mask.sum()) * sharding.world
         done = step + 1
         if main:
@@ -300,8 +317,10 @@ def train(cfg: TrainConfig, *, progress: bool = True, on_save: Callable[[int, Pa
             if done % cfg.log_every == 0 or done == cfg.steps:
                 n = (done % cfg.log_every) or cfg.log_every
                 now = time.time()
-                row = {"step": done, "loss": running / n, "lr": _lr_at(cfg, step), "seconds": round(now - t0, 2),
-                       "frames_per_s": round(frames / max(now - t_log, 1e-9), 1)}  # fmt: skip
+                row = {"step": done, "loss": running / logged_steps if logged_steps else float("nan"),
+                       "lr": _lr_at(cfg, step), "seconds": round(now - t0, 2),
+                       "frames_per_s": round(frames / max(now - t_log, 1e-9), 1), "skipped_steps": skipped}  # fmt: skip
+                logged_steps = 0
                 frames, t_log = 0, now
                 if diagnose:
                     row |= {k: round(v, 6) for k, v in found.items()}
