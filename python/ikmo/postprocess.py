@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ikmo.agents.geometry import normalize
 from ikmo.skeleton import HUMANML3D, Skeleton, resolve
 from ikmo.smoothing import HELD_WEIGHT, check_strength, smooth_keeping_side, whittaker
 
@@ -113,10 +114,6 @@ def _reachable_weights(start: np.ndarray, goal: np.ndarray, hip: np.ndarray, rea
     return np.where(done, weight, lo)
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
-
-
 def held_weights(frames: int, fixed: np.ndarray | None, blend: int) -> np.ndarray:
     """``[T]`` how much the clean-up may move each frame: 0 on ``fixed`` frames, rising
     linearly to 1 at ``blend + 1`` frames from the nearest one (all ones without any)."""
@@ -150,7 +147,7 @@ def smooth_legs(
     if frames < 4:
         return out.astype(np.float32)
     kept = np.zeros(frames, bool) if held is None else np.asarray(held, bool)
-    free = np.where(kept, HELD_WEIGHT, 1.0)
+    kept_weights = np.where(kept, HELD_WEIGHT, 1.0)  # the data weights of a joint smoothed with only the held frames fixed
     for hip, knee, ankle, toe in LEGS.values():
         low = out[:, toe, 1] < height
         toe_weights = np.ones((frames, 3))
@@ -161,17 +158,17 @@ def smooth_legs(
         thigh = np.linalg.norm(out[:, knee] - out[:, hip], axis=-1, keepdims=True)
         shin = np.linalg.norm(out[:, ankle] - out[:, knee], axis=-1, keepdims=True)
         foot = np.linalg.norm(out[:, toe] - out[:, ankle], axis=-1, keepdims=True)
-        ankle_goal = toe_goal + foot * _unit(whittaker(out[:, ankle], free, strength) - toe_goal)
+        ankle_goal = toe_goal + foot * normalize(whittaker(out[:, ankle], kept_weights, strength) - toe_goal)
         w = _reachable_weights(out[:, ankle], ankle_goal, out[:, hip], REACH_SHARE * (thigh + shin)[:, 0],
                                np.where(kept, 0.0, 1.0))
         target = out[:, ankle] + w[:, None] * (ankle_goal - out[:, ankle])
         toe_goal = out[:, toe] + w[:, None] * (toe_goal - out[:, toe])
         new_knee, new_ankle = two_bone_ik(out[:, hip], out[:, knee], out[:, ankle], target)
-        new_toe = new_ankle + foot * _unit(toe_goal - new_ankle)
+        new_toe = new_ankle + foot * normalize(toe_goal - new_ankle)
         if knee_strength > 0:
-            smooth_knee = out[:, hip] + thigh * _unit(whittaker(new_knee, free, knee_strength) - out[:, hip])
-            smooth_ankle = smooth_knee + shin * _unit(target - smooth_knee)
-            smooth_toe = smooth_ankle + foot * _unit(toe_goal - smooth_ankle)
+            smooth_knee = out[:, hip] + thigh * normalize(whittaker(new_knee, kept_weights, knee_strength) - out[:, hip])
+            smooth_ankle = smooth_knee + shin * normalize(target - smooth_knee)
+            smooth_toe = smooth_ankle + foot * normalize(toe_goal - smooth_ankle)
             # The smoothed knee moves the ankle off its target by millimetres; where that would
             # carry the toe across the ground line, the frame keeps the solved knee.
             ok = ((smooth_toe[:, 1] < height) == low)[:, None]
