@@ -97,6 +97,30 @@ def test_nothing_given_gives_a_zero_hint() -> None:
     assert float(hint.abs().max()) == 0.0
 
 
+def test_the_flags_say_where_the_root_hint_lies_between_given_points_and_how_far_apart() -> None:
+    """One point at frame 30 of 60 (20 fps): frames 0-30 lie between the start and it, 1.5 s
+    apart (over SPAN_SECONDS); after it nothing brackets a frame (span 0). No path: nothing is inside."""
+    from ikmo.control_hints import SPAN_SECONDS, hint_parts
+
+    t = 60
+    controls = Controls.empty(2, t)
+    controls.traj_mask[0, 30] = True
+    controls.traj[0, 30] = torch.tensor([1.0, 0.9, 2.0])
+    parts = hint_parts(feature_hints(controls, HUMANML3D, torch.zeros(263), torch.ones(263)), 22)
+    inside, span = parts["inside"][..., 0], parts["span"][..., 0]
+    assert inside[0, :31].all() and not inside[0, 31:].any() and not inside[1].any()
+    torch.testing.assert_close(span[0, :31], torch.full((31,), 1.5 / SPAN_SECONDS))
+    assert float(span[0, 31:].abs().max()) == 0.0 and float(span[1].abs().max()) == 0.0
+    # A second point at frame 40: frames 31-40 lie between points 0.5 s apart; frame 30 takes
+    # the longer of its two sides.
+    controls.traj_mask[0, 40] = True
+    parts = hint_parts(feature_hints(controls, HUMANML3D, torch.zeros(263), torch.ones(263)), 22)
+    span = parts["span"][0, :, 0]
+    torch.testing.assert_close(span[31:41], torch.full((10,), 0.5 / SPAN_SECONDS))
+    torch.testing.assert_close(span[30], torch.tensor(1.5 / SPAN_SECONDS))
+    assert parts["inside"][0, :41, 0].all() and not parts["inside"][0, 41:, 0].any()
+
+
 def test_the_spline_path_meets_the_points_without_the_linear_path_s_velocity_jumps() -> None:
     from ikmo.control import interpolate_path
     from ikmo.control_hints import spline_path

@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 
 from ikmo.errors import CheckpointError
 from ikmo.eval import metrics as M
+from ikmo.eval.compare import compare_runs
 from ikmo.eval.protocol import EvalProtocol, select_methods
 from ikmo.eval.runner import draw_sample, evaluate
 from tests.test_eval_fixtures import make_class_dataset, train_tiny_models
@@ -131,6 +132,12 @@ def test_cli_eval_writes_every_file_and_the_paper_tables(data, model, evaluator_
     same = CliRunner().invoke(app, ["eval", "compare", str(out), str(out)])
     assert same.exit_code == 0, same.output
     assert "within noise" in same.output and "finding" not in same.output.replace("within noise", "")
+    # R-precision is compared pair by pair too, and the pairs' mean is the report's value.
+    found = {c["metric"]: c for c in compare_runs(out, out, resamples=50)}
+    ours = next(r for r in json.loads((out / "results.json").read_text())["rows"] if r["method"] == "ours" and r["level"] == "mean")
+    for key in ("r_precision_top1", "r_precision_top3", "matching_score"):
+        assert found[key]["value_a"] == pytest.approx(ours["metrics"][key]["mean"], abs=1e-12), key
+        assert found[key]["difference"] == 0.0
 
 
 def test_a_missing_variant_is_skipped_with_the_reason(data, model, evaluator, tmp_path) -> None:

@@ -60,6 +60,7 @@ VARIANTS = {
     "hint": ControlConfig(feature_hint=True, encoder_init="default"),
     "skip": ControlConfig(feature_hint=True, output_skip=True, encoder_init="default"),
     "gate": ControlConfig(feature_hint=True, output_gate=True, encoder_init="default"),
+    "gate-between": ControlConfig(feature_hint=True, output_gate=True, encoder_init="default", root_gate="between"),
 }
 
 
@@ -81,31 +82,48 @@ def test_fresh_controlnet_leaves_the_base_unchanged(tiny, variant: str) -> None:
         torch.testing.assert_close(tiny(x, t, text, mask, residuals=residuals), tiny(x, t, text, mask) + 1)
 
 
-def test_the_output_gate_moves_the_root_features_together_to_the_hint(tiny) -> None:
-    """Opened fully, the gate puts the root's four features (and a keyframe's ric) at the hint's:
-    the pelvis then walks the given path exactly, whatever the denoiser predicted."""
+def _through_open_gate(tiny, cfg: ControlConfig, controls: Controls) -> tuple[torch.Tensor, torch.Tensor, dict]:
+    """The denoiser's output with a fully opened gate, its output alone, and the hint's parts."""
     from ikmo.control_hints import hint_parts
 
-    cfg = VARIANTS["gate"]
     net = MotionControlNet.from_denoiser(tiny, cfg, 22).eval()
     with torch.no_grad():
         net.gate.linear.bias.fill_(5.0)  # clamped to 1
-    x, t, text, mask = _batch(2)
+    x, t, text, mask = _batch(controls.batch)
+    inputs = encoder_inputs(controls, HUMANML3D, cfg, (torch.zeros(263), torch.ones(263)))
+    out = tiny(x, t, text, mask, residuals=net(x, t, text, mask, inputs))
+    return out, tiny(x, t, text, mask), hint_parts(inputs["feature_hint"], 22)
+
+
+def test_the_output_gate_moves_the_root_features_together_to_the_hint(tiny) -> None:
+    """Opened fully, the gate puts the root's four features (and a keyframe's ric) at the hint's:
+    the pelvis then walks the given path exactly, whatever the denoiser predicted."""
     joints = torch.randn(2, 20, 22, 3)
     traj_mask = torch.ones(2, 20, dtype=torch.bool)
     traj_mask[1] = False  # no trajectory: the root stays the model's
     keys = torch.zeros(2, 20, dtype=torch.bool)
     keys[0, 5] = True
     controls = Controls(joints[:, :, 0] * traj_mask[..., None], traj_mask, joints * keys[..., None, None], keys)
-    inputs = encoder_inputs(controls, HUMANML3D, cfg, (torch.zeros(263), torch.ones(263)))
-    out = tiny(x, t, text, mask, residuals=net(x, t, text, mask, inputs))
-    plain = tiny(x, t, text, mask)
-    hint = hint_parts(inputs["feature_hint"], 22)
+    out, plain, hint = _through_open_gate(tiny, VARIANTS["gate"], controls)
     torch.testing.assert_close(out[0, :, :4], hint["root"][0])
     torch.testing.assert_close(out[1, :, :4], plain[1, :, :4])
     torch.testing.assert_close(out[0, 5, 4:67], hint["ric"][0, 5])
     torch.testing.assert_close(out[0, 6, 4:67], plain[0, 6, 4:67])
     torch.testing.assert_close(out[..., 67:], plain[..., 67:])
+
+
+def test_the_between_gate_leaves_the_root_after_the_last_point_to_the_model(tiny) -> None:
+    """With ``root_gate="between"`` a fully open gate walks the path up to the last given point
+    and moves nothing after it, where the hint only stands still."""
+    joints = torch.randn(1, 20, 22, 3)
+    traj_mask = torch.zeros(1, 20, dtype=torch.bool)
+    traj_mask[0, [4, 12]] = True
+    controls = Controls(joints[:, :, 0] * traj_mask[..., None], traj_mask, torch.zeros_like(joints), torch.zeros(1, 20, dtype=torch.bool))
+    out, plain, hint = _through_open_gate(tiny, VARIANTS["gate-between"], controls)
+    torch.testing.assert_close(out[0, :13, :4], hint["root"][0, :13])
+    torch.testing.assert_close(out[0, 13:, :4], plain[0, 13:, :4])
+    with pytest.raises(ValueError, match="root_gate"):
+        ControlConfig(feature_hint=True, output_gate=True, root_gate="everywhere")
 
 
 def test_feature_hints_need_the_stats_and_the_dual_mode() -> None:

@@ -45,18 +45,25 @@ def _gaussian(x: torch.Tensor, sigma: float) -> torch.Tensor:
     return torch.nn.functional.conv1d(padded, kernel, groups=x.shape[-1]).transpose(1, 2)
 
 
+#: Seconds between the given points that bracket a frame at which the span channel saturates.
+SPAN_SECONDS = 4.0
+
+
 def hint_dim(n_joints: int) -> int:
     """Channels of :func:`feature_hints`: root features (4), ``ric`` (3(J-1)), the per-joint
-    keyframe mask (J-1), the trajectory's and the keyframe's validity, the gap to the nearest
-    trajectory point, whether the motion has a trajectory at all (the root hint's validity)."""
-    return 4 + 3 * (n_joints - 1) + (n_joints - 1) + 4
+    keyframe mask (J-1), then the flags: the trajectory's and the keyframe's validity, the gap
+    to the nearest trajectory point, whether the frame lies between the path's start and its
+    last given point (after it the root hint only stands still), the span between the given
+    points around the frame, and last whether the motion has a trajectory at all."""
+    return 4 + 3 * (n_joints - 1) + (n_joints - 1) + 6
 
 
 def hint_parts(hint: torch.Tensor, n_joints: int) -> dict[str, torch.Tensor]:
     """The named channels of a :func:`feature_hints` tensor."""
     r = 4 + 3 * (n_joints - 1)
     return {"root": hint[..., :4], "ric": hint[..., 4:r], "joint_mask": hint[..., r : r + n_joints - 1],
-            "flags": hint[..., r + n_joints - 1 :], "path_given": hint[..., -1:]}  # fmt: skip
+            "flags": hint[..., r + n_joints - 1 :], "inside": hint[..., -3:-2], "span": hint[..., -2:-1],
+            "path_given": hint[..., -1:]}  # fmt: skip
 
 
 def _wrap(angle: torch.Tensor) -> torch.Tensor:
@@ -146,6 +153,27 @@ def spline_path(points: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return torch.where(xz, curve, out)
 
 
+def _bracket(anchored: torch.Tensor, fps: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per frame of ``anchored [B, T]`` (the given points and the start): whether it lies
+    between two of them (the last one included), and the seconds between those two over
+    :data:`SPAN_SECONDS`, at most 1 (0 outside, where the inside flag already says it): how
+    much the root hint there knows."""
+    t = anchored.shape[1]
+    frame = torch.arange(t, device=anchored.device).expand_as(anchored)
+    prev = torch.where(anchored, frame, torch.full_like(frame, -1)).cummax(1).values
+    nxt = torch.where(anchored, frame, torch.full_like(frame, t)).flip(1).cummin(1).values.flip(1)
+    inside = (prev >= 0) & (nxt < t)
+    # A given frame's own span is the longer of its two sides: the hint's velocity there comes
+    # from both.
+    prev_before = torch.cat([torch.full_like(prev[:, :1], -1), prev[:, :-1]], dim=1)
+    next_after = torch.cat([nxt[:, 1:], torch.full_like(nxt[:, :1], t)], dim=1)
+    lo = torch.where(anchored & (prev_before >= 0), prev_before, prev)
+    hi = torch.where(anchored & (next_after < t), next_after, nxt)
+    frames = torch.where(anchored, torch.maximum(frame - lo, hi - frame), hi - lo)
+    span = (frames / (fps * SPAN_SECONDS)).clamp(max=1.0) * inside
+    return inside, span
+
+
 def _unwrap_along(shift: torch.Tensor, anchored: torch.Tensor) -> torch.Tensor:
     """Each anchor's shift moved by whole turns to within pi of the anchor before it (at the
     anchored frames; frame 0 must be one)."""
@@ -200,5 +228,6 @@ def feature_hints(
     ric = (ric.flatten(2) - mean[span]) / std[span]
     ric = ric * joint_mask.repeat_interleave(3, dim=-1).to(dtype)
     seconds = (gap.to(dtype) / skeleton.fps).clamp(max=1.0) * has_path.to(dtype)
-    flags = torch.stack([tm.to(dtype), pm.to(dtype), seconds, has_path.to(dtype)], dim=-1)
+    inside, span = _bracket(anchored, skeleton.fps)
+    flags = torch.stack([tm.to(dtype), pm.to(dtype), seconds, inside.to(dtype), span.to(dtype), has_path.to(dtype)], dim=-1)
     return torch.cat([root, ric, joint_mask.to(dtype), flags], dim=-1)

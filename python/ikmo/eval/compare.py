@@ -2,8 +2,9 @@
 
 Both runs must have evaluated the same motions at the same levels with the same seeds (then
 their windows, control frames and initial noise are the same, so the comparison is paired).
-Per-motion metrics come from each run's ``per_motion.npz``; FID and KID are recomputed on
-bootstrap resamples of the motions against the run's reference embeddings.
+Per-motion metrics come from each run's ``per_motion.npz`` (R-precision as each pair's hits
+over the protocol's batches, the same batches and captions in both runs); FID and KID are
+recomputed on bootstrap resamples of the motions against the run's reference embeddings.
 """
 
 from __future__ import annotations
@@ -55,7 +56,8 @@ def compare_runs(a: Path, b: Path, row: str = "ours", resamples: int = 1000) -> 
     except DataError:
         real = {}
     to_real: set[str] = set()
-    for name in PER_MOTION_KEYS:
+    # Runs written before the per-pair text-match values were stored lack them: compared where both have them.
+    for name in (*PER_MOTION_KEYS, *stats.MATCH_KEYS):
         if name in pa and name in pb:
             ea, eb = stats.per_motion_estimate(pa[name]), stats.per_motion_estimate(pb[name])
             values[name] = (float(ea), float(eb))

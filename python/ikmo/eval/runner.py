@@ -719,7 +719,9 @@ def evaluate(
         "comparisons": comps,
         "margins": {"source": (margin_doc or {}).get("_path"), "metrics": margins_used},
         "per_source": per_source,
-        "_per_motion": {row.key: {"emb": row.emb.astype(np.float32), **{k: v for k, v in row.values.items()}} for row in rows},
+        # Each pair's text-match values too (its R-precision hits and matching distance over the
+        # same batches in every run of this protocol), so `ikmo eval compare` pairs them.
+        "_per_motion": {row.key: {"emb": row.emb.astype(np.float32), **row.values, **agg.match(row)} for row in rows},
     }
 
 

@@ -98,6 +98,11 @@ class ControlConfig:
     # root's rotation and velocities together keeps the path they integrate to: copying either
     # alone halfway from an exact hint doubled the probe's pelvis error (docs/training.md).
     output_gate: bool = False
+    # Where the gate may move the root: "path", every frame of a motion with a trajectory; or
+    # "between", only from the start to the last given point. After it the root hint stands
+    # still, which a caption such as "runs forward" contradicts; with one or two given points
+    # that is half the motion or more (docs/training.md, "The root gate after the last point").
+    root_gate: str = "path"
     extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -109,6 +114,8 @@ class ControlConfig:
             raise ValueError("control output_skip and output_gate need feature_hint: they read the feature hints")
         if self.hint_path not in ("linear", "spline"):
             raise ValueError(f"control hint_path: expected 'linear' or 'spline', got {self.hint_path!r}")
+        if self.root_gate not in ("path", "between"):
+            raise ValueError(f"control root_gate: expected 'path' or 'between', got {self.root_gate!r}")
         if self.feature_hint and self.mode != "dual":
             raise ValueError("control feature_hint: only the dual mode has it")
         if self.encoder_init not in ("zero", "default"):

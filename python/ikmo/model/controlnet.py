@@ -76,13 +76,16 @@ NOISE_CODES = (lambda s: s, lambda s: s * s, lambda s: torch.relu(s - 0.5))
 class HintGate(nn.Module):
     """The output gate: per frame, one weight in [0, 1] for the root's features and one for the
     keyframe's joints, from the hint's masks and flags and the copy's last hidden state; the
-    denoiser's output moves that far towards the hint where the hint is given."""
+    denoiser's output moves that far towards the hint where the hint is given. ``root_extent``
+    (``ControlConfig.root_gate``) says where the root hint counts as given: on every frame of a
+    motion with a trajectory (``"path"``), or up to its last given point (``"between"``)."""
 
-    def __init__(self, n_joints: int, hidden_dim: int) -> None:
+    def __init__(self, n_joints: int, hidden_dim: int, root_extent: str = "path") -> None:
         super().__init__()
         from ikmo.control_hints import hint_dim
 
         self.n_joints = n_joints
+        self.root_extent = "path_given" if root_extent == "path" else "inside"
         masks = hint_dim(n_joints) - 4 - 3 * (n_joints - 1)  # per-joint mask and flags
         self.linear = nn.Linear(masks + len(NOISE_CODES) + hidden_dim, 2)
         nn.init.zeros_(self.linear.weight)
@@ -99,7 +102,7 @@ class HintGate(nn.Module):
         # back: a plain clamp has no gradient at its bounds, and the gate starts on one.
         raw = self.linear(torch.cat([parts["joint_mask"], parts["flags"], codes, hidden], dim=-1))
         gate = raw + (raw.clamp(0.0, 1.0) - raw).detach()
-        root_w = gate[..., :1] * parts["path_given"]
+        root_w = gate[..., :1] * parts[self.root_extent]
         ric_w = gate[..., 1:] * parts["joint_mask"].repeat_interleave(3, dim=-1)
         return functools.partial(blend_towards_hint, root=parts["root"], ric=parts["ric"], root_w=root_w, ric_w=ric_w)
 
@@ -137,7 +140,7 @@ class MotionControlNet(nn.Module):
                 if control_cfg.output_skip:
                     self.skip = SkipHead(hint_dim(n_joints), d, h, model_cfg.feature_dim)
                 if control_cfg.output_gate:
-                    self.gate = HintGate(n_joints, d)
+                    self.gate = HintGate(n_joints, d, control_cfg.root_gate)
         else:
             self.hint_encoder = FrameEncoder(4 * n_joints, h, d, zero)  # global xyz + valid per joint
         # The trainable copy (filled by `from_denoiser`; random init otherwise).
