@@ -120,6 +120,19 @@ def hint_heading(controls: Controls, path: torch.Tensor, skeleton: Skeleton) -> 
     return from_path + offset[..., 0]
 
 
+def _neighbours(mask: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    """Per frame of ``mask [B, T]``: the frame index, the last set frame at or before it, the
+    first at or after it, the last strictly before and the first strictly after (-1 and T where
+    there is none)."""
+    t = mask.shape[1]
+    frame = torch.arange(t, device=mask.device).expand_as(mask)
+    last_le = torch.where(mask, frame, torch.full_like(frame, -1)).cummax(1).values
+    first_ge = torch.where(mask, frame, torch.full_like(frame, t)).flip(1).cummin(1).values.flip(1)
+    prev_lt = torch.cat([torch.full_like(frame[:, :1], -1), last_le[:, :-1]], dim=1)
+    next_gt = torch.cat([first_ge[:, 1:], torch.full_like(frame[:, :1], t)], dim=1)
+    return frame, last_le, first_ge, prev_lt, next_gt
+
+
 def spline_path(points: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """``points [B, T, 3]`` given where ``mask [B, T]`` → a path through them with a continuous
     velocity: x and z on a cubic Hermite curve between consecutive given points, each point's
@@ -128,11 +141,7 @@ def spline_path(points: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     after the last point, zeros where none is given. ``interpolate_path`` is the linear one."""
     b, t, _ = points.shape
     linear, _ = interpolate_path(points, mask)
-    frame = torch.arange(t, device=mask.device).expand(b, t)
-    last_le = torch.where(mask, frame, torch.full_like(frame, -1)).cummax(1).values
-    first_ge = torch.where(mask, frame, torch.full_like(frame, t)).flip(1).cummin(1).values.flip(1)
-    prev_lt = torch.cat([torch.full_like(frame[:, :1], -1), last_le[:, :-1]], dim=1)
-    next_gt = torch.cat([first_ge[:, 1:], torch.full_like(frame[:, :1], t)], dim=1)
+    frame, last_le, first_ge, prev_lt, next_gt = _neighbours(mask)
     a = torch.where(prev_lt >= 0, prev_lt, frame)
     c = torch.where(next_gt < t, next_gt, frame)
 
@@ -159,14 +168,10 @@ def _bracket(anchored: torch.Tensor, fps: float) -> tuple[torch.Tensor, torch.Te
     :data:`SPAN_SECONDS`, at most 1 (0 outside, where the inside flag already says it): how
     much the root hint there knows."""
     t = anchored.shape[1]
-    frame = torch.arange(t, device=anchored.device).expand_as(anchored)
-    prev = torch.where(anchored, frame, torch.full_like(frame, -1)).cummax(1).values
-    nxt = torch.where(anchored, frame, torch.full_like(frame, t)).flip(1).cummin(1).values.flip(1)
+    frame, prev, nxt, prev_before, next_after = _neighbours(anchored)
     inside = (prev >= 0) & (nxt < t)
     # A given frame's own span is the longer of its two sides: the hint's velocity there comes
     # from both.
-    prev_before = torch.cat([torch.full_like(prev[:, :1], -1), prev[:, :-1]], dim=1)
-    next_after = torch.cat([nxt[:, 1:], torch.full_like(nxt[:, :1], t)], dim=1)
     lo = torch.where(anchored & (prev_before >= 0), prev_before, prev)
     hi = torch.where(anchored & (next_after < t), next_after, nxt)
     frames = torch.where(anchored, torch.maximum(frame - lo, hi - frame), hi - lo)

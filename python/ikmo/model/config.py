@@ -101,7 +101,7 @@ class ControlConfig:
     # Where the gate may move the root: "path", every frame of a motion with a trajectory; or
     # "between", only from the start to the last given point. After it the root hint stands
     # still, which a caption such as "runs forward" contradicts; with one or two given points
-    # that is half the motion or more (docs/training.md, "The root gate after the last point").
+    # that is half the motion or more (docs/training.md, "The root gate only up to the last given point").
     root_gate: str = "path"
     extra: dict[str, Any] = field(default_factory=dict)
 
