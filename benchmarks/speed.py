@@ -5,6 +5,7 @@ with the full one (100 steps, the previous default; ``ikmo.schedules``), the lat
 
     python -m benchmarks.speed [--steps N] [--repeat 5] [--requests 20] [--batches 1 8 64] [--threads 2]
                                [--quality FAST_RESULTS FULL_RESULTS]
+    python -m benchmarks.speed --against CHECKPOINT [--repeat 9]   # two models, the default schedule
 
 ``--steps`` times the default schedule with another step count. ``--quality`` prints the
 paired comparison of two ``ikmo eval`` runs of the default protocol (``ikmo eval`` and
@@ -49,18 +50,33 @@ def options(schedule: str | None = None, steps: int | None = None) -> Generation
                               schedule=schedule)  # fmt: skip
 
 
-def alternate(pipe: IKMoPipeline, spec, schedules: dict[str, GenerationOptions], repeat: int) -> dict[str, list[float]]:
-    """Seconds per call of each schedule, the schedules taking turns (after one warm-up each)."""
+def alternate(pipe: IKMoPipeline | dict[str, IKMoPipeline], spec, schedules: dict[str, GenerationOptions], repeat: int) -> dict[str, list[float]]:
+    """Seconds per call of each schedule, the schedules taking turns (after one warm-up each);
+    ``pipe`` may name a pipeline per schedule (two models timed side by side)."""
+    pipes = pipe if isinstance(pipe, dict) else dict.fromkeys(schedules, pipe)
     times: dict[str, list[float]] = {name: [] for name in schedules}
-    for opts in schedules.values():
-        pipe.generate_spec(spec, options=opts)
+    for name, opts in schedules.items():
+        pipes[name].generate_spec(spec, options=opts)
     for r in range(repeat):
         names = list(schedules)[r % len(schedules) :] + list(schedules)[: r % len(schedules)]
         for name in names:
             start = time.perf_counter()
-            pipe.generate_spec(spec, options=schedules[name])
+            pipes[name].generate_spec(spec, options=schedules[name])
             times[name].append(time.perf_counter() - start)
     return times
+
+
+def against(model: str, spec, repeat: int, console: Console) -> dict:
+    """The default schedule with the shipped model and with the checkpoint ``model``, taking turns."""
+    from ikmo.model.checkpoint import Checkpoint
+
+    pipes = {"shipped": IKMoPipeline.from_pretrained(), model: IKMoPipeline(Checkpoint.load(model))}
+    times = alternate(pipes, spec, dict.fromkeys(pipes, options()), repeat)
+    shipped, other = (statistics.median(times[n]) for n in pipes)
+    for name, ts in times.items():
+        console.print(f"{name}: median {statistics.median(ts):.3f} s ({' '.join(f'{t:.2f}' for t in ts)})")
+    console.print(f"{model} takes [bold]{other / shipped:.2f}x[/] the shipped model's time per motion")
+    return {"seconds": times, "ratio": other / shipped}
 
 
 def _free_port() -> int:
@@ -120,11 +136,20 @@ def main() -> None:
     ap.add_argument("--quality", nargs=2, metavar=("FAST", "FULL"), default=None,
                     help="results folders of `ikmo eval` and `ikmo eval --schedule full` to compare")
     ap.add_argument("--json", default=None, help="also write the numbers to this file")
+    ap.add_argument("--against", default=None, metavar="MODEL",
+                    help="only time the default schedule with the shipped model against this checkpoint, taking turns")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     console = Console()
-    pipe = IKMoPipeline.from_pretrained()
     spec = readme_spec()
+    if args.against:
+        numbers = against(args.against, spec, args.repeat, console)
+        if args.json:
+            from ikmo.utils.atomic import write_text_atomic
+
+            write_text_atomic(args.json, json.dumps(numbers, indent=2) + "\n")
+        return
+    pipe = IKMoPipeline.from_pretrained()
     if args.quality:
         from ikmo.eval.compare import compare_runs, render
 

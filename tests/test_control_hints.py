@@ -152,3 +152,36 @@ def test_the_spline_path_meets_the_points_without_the_linear_path_s_velocity_jum
     walked[..., :4] = hint[..., :4] * std[:4] + mean[:4]
     pelvis = kinematics.recover_joints(walked[0].numpy())[:, 0]
     assert np.abs(pelvis[tm[0].numpy()] - joints[0, tm[0], 0].numpy()).max() < 1e-4
+
+
+def test_a_facing_target_turns_the_hint_in_the_second_before_it_and_keyframes_still_blend_linearly() -> None:
+    """A walk straight along +Z asked to face +X (90 degrees) at frame 60: the hint's heading is
+    the path's (0) until a second before, eases into the target (no jump in turning speed at
+    either end), and holds it after. A keyframe's facing at the same frame is blended in over
+    the whole gap, as the model was trained."""
+    from ikmo.control_hints import FACING_TURN_SECONDS
+
+    t, target = 100, 60
+    walk = torch.zeros(1, t, 3)
+    walk[..., 2] = torch.arange(t) * 0.06  # 1.2 m/s, faster than the turn speed
+    mask = torch.ones(1, t, dtype=torch.bool)
+    facing_mask = torch.zeros(1, t, dtype=torch.bool)
+    facing_mask[0, target] = True
+    controls = Controls(walk, mask, torch.zeros(1, t, 22, 3), torch.zeros(1, t, dtype=torch.bool),
+                        facing=torch.full((1, t), math.pi / 2), facing_mask=facing_mask)
+    heading = hint_heading(controls, walk, HUMANML3D)[0]
+    ramp = int(FACING_TURN_SECONDS * HUMANML3D.fps)
+    assert heading[: target - ramp + 1].abs().max() < 1e-6  # walking ahead until the turn
+    assert heading[target:].sub(math.pi / 2).abs().max() < 1e-6  # met, then held
+    turning = heading[target - ramp : target + 1].diff()
+    assert (turning >= 0).all() and turning[0] < turning.max() / 4 and turning[-1] < turning.max() / 4
+    # A keyframe pose turned the same way is blended in over the whole gap from frame 0.
+    from ikmo.agents.geometry import neutral_pose, rot_y
+
+    pose = torch.from_numpy(neutral_pose() @ rot_y(math.pi / 2).T).float()
+    poses = torch.zeros(1, t, 22, 3)
+    poses[0, target] = pose
+    keyed = hint_heading(Controls(walk, mask, poses, facing_mask.clone()), walk, HUMANML3D)[0]
+    own = float(pose_facing(pose, HUMANML3D))
+    assert abs(keyed[target] - own) < 1e-5 and abs(own) > 1.0
+    assert abs(keyed[target // 2] - own / 2) < 1e-5  # linear: half way at half the gap

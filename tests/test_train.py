@@ -203,25 +203,93 @@ def test_ddp_with_two_cpu_processes(dataset, tmp_path) -> None:
     assert Checkpoint.load(out / "final").kind == "base"
 
 
-def test_checkpoint_variants_share_the_base(dataset, tmp_path) -> None:
-    base = train(_cfg(dataset, tmp_path / "base"), progress=False)
-    dual = train(_cfg(dataset, tmp_path / "dual", task="control", base=str(base.final), steps=2), progress=False)
-    single = train(
-        _cfg(dataset, tmp_path / "single", task="control", base=str(base.final), steps=2, control={"mode": "single"}),
-        progress=False,
+@pytest.fixture(scope="module")
+def control_runs(dataset, tmp_path_factory) -> dict:
+    """A tiny base with a dual and a single ControlNet on it, and a dual one on another base."""
+    root = tmp_path_factory.mktemp("control_runs")
+    base = train(_cfg(dataset, root / "base"), progress=False)
+    other_base = train(_cfg(dataset, root / "base2", seed=5), progress=False)
+    control = lambda name, on, **kw: train(  # noqa: E731
+        _cfg(dataset, root / name, task="control", base=str(on.final), steps=2, **kw), progress=False
     )
-    main = Checkpoint.load(dual.final)
-    main.add_variant(dual.final, "single", Checkpoint.load(single.final))
-    assert Checkpoint.variants(dual.final) == ["single"]
-    loaded = Checkpoint.load(dual.final, variant="single")
+    return {"base": base, "dual": control("dual", base), "single": control("single", base, control={"mode": "single"}),
+            "foreign": control("foreign", other_base)}
+
+
+def test_checkpoint_variants_share_the_base(control_runs, tmp_path) -> None:
+    import shutil
+
+    single, foreign = control_runs["single"], control_runs["foreign"]
+    dual = control_runs["dual"]
+    shutil.copytree(dual.final, tmp_path / "dual")
+    dual_final = tmp_path / "dual"
+    main = Checkpoint.load(dual_final)
+    main.add_variant(dual_final, "single", Checkpoint.load(single.final))
+    assert Checkpoint.variants(dual_final) == ["single"]
+    loaded = Checkpoint.load(dual_final, variant="single")
     assert loaded.control_cfg.mode == "single"
     assert all(torch.equal(a, b) for a, b in zip(loaded.controlnet.state_dict().values(), Checkpoint.load(single.final).controlnet.state_dict().values(), strict=True))
     with pytest.raises(CheckpointError, match="no variant 'nope'"):
-        Checkpoint.load(dual.final, variant="nope")
-    other_base = train(_cfg(dataset, tmp_path / "base2", seed=5), progress=False)
-    foreign = train(_cfg(dataset, tmp_path / "foreign", task="control", base=str(other_base.final), steps=2), progress=False)
+        Checkpoint.load(dual_final, variant="nope")
     with pytest.raises(CheckpointError, match="another base"):
-        main.add_variant(dual.final, "foreign", Checkpoint.load(foreign.final))
+        main.add_variant(dual_final, "foreign", Checkpoint.load(foreign.final))
+
+
+def test_assemble_replaces_the_main_model_and_keeps_the_stored_variants(dataset, control_runs, tmp_path) -> None:
+    from safetensors.torch import load_file
+    from typer.testing import CliRunner
+
+    from ikmo.cli import app
+
+    old, single, foreign = control_runs["dual"], control_runs["single"], control_runs["foreign"]
+    base = control_runs["base"]
+    new = train(_cfg(dataset, tmp_path / "new", task="control", base=str(base.final), steps=3, seed=7), progress=False)
+    shipped = tmp_path / "shipped"
+    runner = CliRunner()
+    first = runner.invoke(app, ["train", "assemble", str(old.final), "-o", str(shipped), "--variant", f"single={single.final}"])
+    assert first.exit_code == 0, first.output
+    stored_single = load_file(str(shipped / "variants" / "single" / "model.safetensors"))
+    stored_record = (shipped / "variants" / "single" / "config.json").read_bytes()
+    second = runner.invoke(app, ["train", "assemble", str(new.final), "-o", str(shipped), "--keep-variants"])
+    assert second.exit_code == 0, second.output
+    assert "variants: single" in second.output
+    assert Checkpoint.variants(shipped) == ["single"]
+    assert Checkpoint.load(shipped).meta["step"] == 3  # the new main model
+    kept = load_file(str(shipped / "variants" / "single" / "model.safetensors"))
+    assert kept.keys() == stored_single.keys() and all(torch.equal(kept[k], stored_single[k]) for k in kept)
+    assert (shipped / "variants" / "single" / "config.json").read_bytes() == stored_record  # its own record, verbatim
+    loaded = Checkpoint.load(shipped, variant="single")
+    assert loaded.control_cfg.mode == "single" and loaded.meta["variant_meta"]["step"] == 2
+    refused = runner.invoke(app, ["train", "assemble", str(foreign.final), "-o", str(shipped), "--keep-variants"])
+    assert refused.exit_code != 0 and "another base" in str(refused.exception)
+    assert Checkpoint.load(shipped).meta["step"] == 3 and Checkpoint.variants(shipped) == ["single"]  # nothing lost
+    without = runner.invoke(app, ["train", "assemble", str(new.final), "-o", str(shipped)])
+    assert without.exit_code == 0 and Checkpoint.variants(shipped) == []
+
+
+REPO = Path(__file__).resolve().parents[1]
+RECIPE_KEYS = ("steps", "batch_size", "lr", "head_lr_mult", "root_loss_weight", "traj_loss", "pose_loss", "warmup",
+               "lr_schedule", "seed", "task")
+
+
+@pytest.mark.parametrize("path", sorted((REPO / "configs").rglob("*.yaml")), ids=lambda p: str(p.relative_to(REPO)))
+def test_every_config_in_the_repo_loads(path: Path) -> None:
+    assert load_train_config(path).task in ("base", "control")
+
+
+def test_the_default_recipe_is_what_trained_the_shipped_controlnet() -> None:
+    """configs/default/control_dual.yaml is documented as the shipped model's recipe: the
+    checkpoint's own training record must agree with it, step for step."""
+    import json
+
+    from ikmo.model.config import ControlConfig
+
+    recipe = load_train_config(REPO / "configs" / "default" / "control_dual.yaml")
+    meta = json.loads((REPO / "python" / "ikmo" / "assets" / "default" / "config.json").read_text())["meta"]
+    trained = load_train_config(None, **{k: meta["train"][k] for k in RECIPE_KEYS}, control=meta["train"]["control"], base="x")
+    assert {k: getattr(trained, k) for k in RECIPE_KEYS} == {k: getattr(recipe, k) for k in RECIPE_KEYS}
+    assert ControlConfig.from_dict(trained.control) == ControlConfig.from_dict(recipe.control)
+    assert meta["step"] == (recipe.stop_at or recipe.steps)
 
 
 def test_checkpoint_errors(dataset, tmp_path) -> None:

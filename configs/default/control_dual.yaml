@@ -1,16 +1,26 @@
-# Stage 2: the Motion ControlNet (trajectory + pose encoders) with random pose rotations: the shipped model (~35 min on 2 CPU cores).
+# Stage 2: the shipped Motion ControlNet (trajectory + pose encoders, pose rotations up to 15°) with
+# feature hints, the output gate (the root only from the start to the last given point) and a spline
+# root hint: configs/experiments/control_gate_spline_between_cpu.yaml on the base of stage 1.
+# About 60 min on an idle CPU core (1 step/s at batch 16). Its record: docs/training.md; trained on
+# to step 5 500 it was worse on both the controls and the text (control_gate_spline_between_long_cpu.yaml).
 task: control
 data: ${IKMO_CACHE}/data/open+bandai2
 base: runs/default/base/final
 out: runs/default/control_dual
-control: {mode: dual, pose_rotation_deg: 15.0}
-steps: 2000
-batch_size: 32
+control: {mode: dual, pose_rotation_deg: 15.0, encoder_init: default, feature_hint: true, output_gate: true, hint_path: spline, root_gate: between}
+steps: 20000  # the cosine schedule's length; the run stops (resumably) at stop_at
+stop_at: 3452
+batch_size: 16
 lr: 0.0002
+head_lr_mult: 10.0
+root_loss_weight: 5.0
+traj_loss: 1.0
 warmup: 200
 lr_schedule: cosine
-bf16: auto  # native bfloat16 only (AMX, AVX512-BF16, CUDA); emulated it was 14x slower
-num_workers: 1
+bf16: false
+num_workers: 0
+threads: 1
 save_every: 250
-log_every: 50
+log_every: 250
+diagnostics: true
 seed: 0

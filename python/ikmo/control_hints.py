@@ -45,6 +45,12 @@ def _gaussian(x: torch.Tensor, sigma: float) -> torch.Tensor:
     return torch.nn.functional.conv1d(padded, kernel, groups=x.shape[-1]).transpose(1, 2)
 
 
+#: Seconds a turn asked by a facing target (``Controls.facing``) takes: the body turns in the last
+#: of these before the target, not all the way from the anchor before it (a walk asked to face the
+#: camera at 3 s should walk ahead until shortly before, as a person turning would).
+FACING_TURN_SECONDS = 1.0
+
+
 #: Seconds between the given points that bracket a frame at which the span channel saturates.
 SPAN_SECONDS = 4.0
 
@@ -116,8 +122,25 @@ def hint_heading(controls: Controls, path: torch.Tensor, skeleton: Skeleton) -> 
     anchors[:, 0] = 0.0
     # The shift at each anchor, unwrapped along time so a turn through ±pi stays one turn.
     shift = _unwrap_along(_wrap(anchors - from_path) * anchored, anchored)
-    offset, _ = interpolate_path(shift[..., None].expand(b, t, 3), anchored)
-    return from_path + offset[..., 0]
+    turn_at = None if controls.facing_mask is None else controls.facing_mask & ~keyframe
+    return from_path + _shift_between(shift, anchored, turn_at, FACING_TURN_SECONDS * skeleton.fps)
+
+
+def _shift_between(shift: torch.Tensor, anchored: torch.Tensor, turn_at: torch.Tensor | None, turn_frames: float) -> torch.Tensor:
+    """``[B, T]``: the anchors' heading shifts between them, linearly, held after the last; into
+    an anchor of ``turn_at`` the shift changes only over the last ``turn_frames`` before it, eased
+    in and out (smoothstep), so the body turns there instead of all along the gap."""
+    t = anchored.shape[1]
+    frame, lo, hi, _, _ = _neighbours(anchored)
+    hi = torch.where(hi < t, hi, lo)
+    span = (hi - lo).clamp(min=1).to(shift.dtype)
+    w = ((frame - lo).to(shift.dtype) / span).clamp(0, 1)
+    if turn_at is not None:
+        ramp = span.clamp(max=turn_frames)
+        late = ((frame - (hi - ramp)).to(shift.dtype) / ramp).clamp(0, 1)
+        eased = late * late * (3 - 2 * late)
+        w = torch.where(torch.gather(turn_at, 1, hi), eased, w)
+    return torch.gather(shift, 1, lo) * (1 - w) + torch.gather(shift, 1, hi) * w
 
 
 def _neighbours(mask: torch.Tensor) -> tuple[torch.Tensor, ...]:

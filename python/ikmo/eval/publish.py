@@ -23,8 +23,9 @@ BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
 PLOTS = ("control_errors.png", "quality.png", "realism.png")
 README_ROWS = (("real", "real motions"), ("interpolation", "interpolation of the controls"),
                ("single-mechanism", "single mechanism (OmniControl-style)"), ("ours", "**ours**"),
-               ("no-controlnet", "w/o Motion ControlNet"), ("no-optimization", "w/o Motion Optimization"))
-README_KEYS = ("fid", "r_precision_top3", "avg_err", "jerk", "foot_penetration", "inbetween_error_local")
+               ("no-controlnet", "w/o Motion ControlNet"), ("no-optimization", "w/o Motion Optimization"),
+               ("no-optimization@raw", "w/o Motion Optimization, sampler output (what the ControlNet carries)"))
+README_KEYS = ("fid", "r_precision_top3", "avg_err", "traj_err_50", "jerk", "foot_penetration", "inbetween_error_local")
 
 
 def _cell(m: dict[str, Any] | None, digits: int) -> str:
@@ -46,7 +47,9 @@ def readme_block(res: dict[str, Any]) -> str:
              f"What users receive (the finished motion) on {d['evaluated_items']} held-out test motions × "
              f"{len(p['levels'])} control levels ({', '.join(p['levels'])}) × {p['seeds']} paired seeds, measured "
              f"{res['created'][:10]} with `{res.get('command', 'ikmo eval')}` ({_minutes(res['timing'])} min, "
-             f"{res.get('machine', {}).get('cpus', '?')}-core CPU). In-between error: pelvis-relative, frames with no control.",
+             f"{res.get('machine', {}).get('cpus', '?')}-core CPU). In-between error: pelvis-relative, frames with no control. "
+             "The last row is the sampler's output before finishing, with Motion Optimization off: how close the "
+             "ControlNet alone brings the motion to the controls.",
              "", "| " + " | ".join(head) + " |", "|---|" + "|".join(["---:"] * len(README_KEYS)) + "|"]
     for key, label in README_ROWS:
         if not any(r["method"] == key for r in res["rows"]):

@@ -39,6 +39,8 @@ def write_csv(results: dict[str, Any], path: Path) -> None:
 MAIN_KEYS = ["fid", "kid", "r_precision_top3", "r_precision_top1", "diversity", "avg_err", "pose_dist", "multimodality"]
 REALISM_KEYS = ["skating_ratio", "jerk", "foot_penetration", "foot_float", "bone_cv", "keyframe_jerk"]
 INBETWEEN_KEYS = ["inbetween_error_local", "inbetween_error"]
+#: The sampler's output: what the learned parts meet of the controls by themselves, and how it moves.
+RAW_KEYS = [*MAIN_KEYS, "traj_err_50", *REALISM_KEYS[:3], "keyframe_jerk", *INBETWEEN_KEYS]
 
 
 def _row_label(res: dict[str, Any], key: str) -> str:
@@ -191,7 +193,7 @@ def markdown(results: dict[str, Any]) -> str:
         "## Sanity rows", sanity_table(res),
         "## Noise floor", margins_table(res),
         "## The sampler's output (before finishing)",
-        tables.markdown_table(["Method"], MAIN_KEYS + REALISM_KEYS[:3], _stage_rows(res, "raw", MAIN_KEYS + REALISM_KEYS[:3])),
+        tables.markdown_table(["Method"], RAW_KEYS, _stage_rows(res, "raw", RAW_KEYS)),
         "## Per source (finished, mean over levels)", source_table(res),
         tables.paper_tables([res]).rstrip(),
         "## Per sparsity level (finished)", tables.level_table(res),

@@ -86,9 +86,7 @@ class Checkpoint:
         (both must share this base)."""
         if other.controlnet is None or other.control_cfg is None:
             raise CheckpointError(f"variant {name!r}: the checkpoint has no ControlNet")
-        mine, theirs = self.denoiser.state_dict(), other.denoiser.state_dict()
-        tol = 1e-3 if half else 0.0  # a half-precision copy of the base still counts as the same base
-        if mine.keys() != theirs.keys() or any(not torch.allclose(mine[k].float(), theirs[k].float(), atol=tol, rtol=tol) for k in mine):
+        if not self.shares_base(other, half=half):
             raise CheckpointError(f"variant {name!r}: it was trained on another base model")
         target = Path(folder) / "variants" / name
         config = {"format": FORMAT, "version": VERSION, "kind": "variant", "control": other.control_cfg.to_dict(), "meta": other.meta}
@@ -96,6 +94,13 @@ class Checkpoint:
             save_file(_weights("controlnet", other.controlnet, half), str(tmp / WEIGHTS), metadata={"format": FORMAT})
             (tmp / CONFIG).write_text(json.dumps(config, indent=2))
         return target
+
+    def shares_base(self, other: Checkpoint, *, half: bool = False) -> bool:
+        """Whether ``other`` has this checkpoint's base denoiser (a half-precision copy of it
+        still counts as the same base when ``half``)."""
+        mine, theirs = self.denoiser.state_dict(), other.denoiser.state_dict()
+        tol = 1e-3 if half else 0.0
+        return mine.keys() == theirs.keys() and all(torch.allclose(mine[k].float(), theirs[k].float(), atol=tol, rtol=tol) for k in mine)
 
     @staticmethod
     def variants(path: str | Path) -> list[str]:

@@ -89,10 +89,14 @@ def assemble_cmd(
     variant: list[str] = typer.Option([], "--variant", help="NAME=CHECKPOINT trained on the same base; repeatable."),
     card: Path = typer.Option(None, "--card", help="Model card (Markdown) to include."),
     full_precision: bool = typer.Option(False, "--fp32", help="Keep float32 weights (default: float16)."),
+    keep_variants: bool = typer.Option(
+        False, "--keep-variants", help="Carry over the variants already in --out that --variant does not name."
+    ),
 ) -> None:
     """Package a trained model and its ablation variants into one checkpoint folder."""
     from rich.console import Console
 
+    from ikmo.model.checkpoint import Checkpoint
     from ikmo.train.assemble import assemble, folder_size
 
     pairs = {}
@@ -101,8 +105,9 @@ def assemble_cmd(
         if not sep or not name or not path:
             raise typer.BadParameter(f"--variant {item!r}: expected NAME=CHECKPOINT")
         pairs[name] = path
-    folder = assemble(main, out, pairs, half=not full_precision, card=card)
-    Console().print(f"wrote {folder} ({folder_size(folder) / 1e6:.1f} MB; variants: {', '.join(pairs) or 'none'})")
+    folder = assemble(main, out, pairs, half=not full_precision, card=card, keep_variants=keep_variants)
+    names = Checkpoint.variants(folder)
+    Console().print(f"wrote {folder} ({folder_size(folder) / 1e6:.1f} MB; variants: {', '.join(names) or 'none'})")
 
 
 def _s(p: Path | None) -> str | None:

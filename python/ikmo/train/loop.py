@@ -220,7 +220,7 @@ def train(cfg: TrainConfig, *, progress: bool = True, on_save: Callable[[int, Pa
     if use_bf16 and device.type == "cpu" and main and not cpu_has_bf16():
         print(f"warning: bf16 autocast is emulated on this CPU ({torch.backends.cpu.get_cpu_capability()}, no AVX512-BF16 "
               "or AMX): a control step at batch 16 took 13 s instead of 0.9 s in fp32 here; pass --no-bf16")
-    bar = tqdm(total=cfg.steps, initial=start, desc=f"train {cfg.task}", disable=not (progress and main), dynamic_ncols=True)
+    bar = tqdm(total=end, initial=start, desc=f"train {cfg.task}", disable=not (progress and main), dynamic_ncols=True)
     module.train()
     running, last_loss, t0 = 0.0, float("nan"), time.time()
     logged_steps = nonfinite = skipped = 0  # finite steps since the last log row; non-finite ones in a row, in all
