@@ -261,7 +261,7 @@ def test_assemble_replaces_the_main_model_and_keeps_the_stored_variants(dataset,
     loaded = Checkpoint.load(shipped, variant="single")
     assert loaded.control_cfg.mode == "single" and loaded.meta["variant_meta"]["step"] == 2
     refused = runner.invoke(app, ["train", "assemble", str(foreign.final), "-o", str(shipped), "--keep-variants"])
-    assert refused.exit_code != 0 and "another base" in str(refused.exception)
+    assert refused.exit_code == 2 and "another base" in refused.output.replace("\n", " ")
     assert Checkpoint.load(shipped).meta["step"] == 3 and Checkpoint.variants(shipped) == ["single"]  # nothing lost
     without = runner.invoke(app, ["train", "assemble", str(new.final), "-o", str(shipped)])
     assert without.exit_code == 0 and Checkpoint.variants(shipped) == []

@@ -96,6 +96,7 @@ def assemble_cmd(
     """Package a trained model and its ablation variants into one checkpoint folder."""
     from rich.console import Console
 
+    from ikmo.errors import IkmoError, print_error
     from ikmo.model.checkpoint import Checkpoint
     from ikmo.train.assemble import assemble, folder_size
 
@@ -105,7 +106,11 @@ def assemble_cmd(
         if not sep or not name or not path:
             raise typer.BadParameter(f"--variant {item!r}: expected NAME=CHECKPOINT")
         pairs[name] = path
-    folder = assemble(main, out, pairs, half=not full_precision, card=card, keep_variants=keep_variants)
+    try:
+        folder = assemble(main, out, pairs, half=not full_precision, card=card, keep_variants=keep_variants)
+    except (IkmoError, FileNotFoundError) as e:
+        print_error(e)
+        raise typer.Exit(2) from None
     names = Checkpoint.variants(folder)
     Console().print(f"wrote {folder} ({folder_size(folder) / 1e6:.1f} MB; variants: {', '.join(names) or 'none'})")
 
