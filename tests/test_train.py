@@ -263,6 +263,12 @@ def test_assemble_replaces_the_main_model_and_keeps_the_stored_variants(dataset,
     refused = runner.invoke(app, ["train", "assemble", str(foreign.final), "-o", str(shipped), "--keep-variants"])
     assert refused.exit_code == 2 and "another base" in refused.output.replace("\n", " ")
     assert Checkpoint.load(shipped).meta["step"] == 3 and Checkpoint.variants(shipped) == ["single"]  # nothing lost
+    # A variant that fails its base check half-way leaves the old package whole, too.
+    half_way = runner.invoke(app, ["train", "assemble", str(old.final), "-o", str(shipped), "--keep-variants",
+                                   "--variant", f"foreign={foreign.final}"])  # fmt: skip
+    assert half_way.exit_code == 2 and "another base" in half_way.output.replace("\n", " ")
+    assert Checkpoint.load(shipped).meta["step"] == 3 and Checkpoint.variants(shipped) == ["single"]
+    assert not list(tmp_path.glob(".shipped*"))  # no staging folder left behind
     without = runner.invoke(app, ["train", "assemble", str(new.final), "-o", str(shipped)])
     assert without.exit_code == 0 and Checkpoint.variants(shipped) == []
 

@@ -34,15 +34,16 @@ def assemble(
     if card_text is None and (out / "MODEL_CARD.md").is_file():
         card_text = (out / "MODEL_CARD.md").read_text()
     ckpt.meta = {**ckpt.meta, "source": out.name, "data": portable_data_path(ckpt.meta.get("data", ""))}
-    ckpt.save(out, half=half)
-    for name, files in kept.items():
-        with atomic_folder(out / "variants" / name) as tmp:
+    with atomic_folder(out) as staging:  # the whole package or, on any error, the old folder untouched
+        ckpt.save(staging, half=half)
+        for name, files in kept.items():
+            (staging / "variants" / name).mkdir(parents=True)
             for file, data in files.items():
-                (tmp / file).write_bytes(data)
-    for name, path in (variants or {}).items():
-        ckpt.add_variant(out, name, Checkpoint.load(path), half=half)
-    if card_text is not None:
-        (out / "MODEL_CARD.md").write_text(card_text)
+                (staging / "variants" / name / file).write_bytes(data)
+        for name, path in (variants or {}).items():
+            ckpt.add_variant(staging, name, Checkpoint.load(path), half=half)
+        if card_text is not None:
+            (staging / "MODEL_CARD.md").write_text(card_text)
     return out
 
 
