@@ -16,7 +16,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from ikmo.eval.tables import COLUMNS, load_results, metric
+from ikmo.eval.tables import COLUMNS, has_method, load_results, metric
 from ikmo.utils.atomic import write_text_atomic
 
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
@@ -47,9 +47,9 @@ def readme_block(res: dict[str, Any]) -> str:
              f"What users receive (the finished motion) on {d['evaluated_items']} held-out test motions × "
              f"{len(p['levels'])} control levels ({', '.join(p['levels'])}) × {p['seeds']} paired seeds, measured "
              f"{res['created'][:10]} with `{res.get('command', 'ikmo eval')}` ({_minutes(res['timing'])} min, "
-             f"{res.get('machine', {}).get('cpus', '?')}-core CPU). In-between error: pelvis-relative, frames with no control. "
-             "The last row is the sampler's output before finishing, with Motion Optimization off: how close the "
-             "ControlNet alone brings the motion to the controls.",
+             f"{res.get('machine', {}).get('cpus', '?')}-core CPU). In-between error: pelvis-relative, frames with no control."
+             + (" The last row is the sampler's output before finishing, with Motion Optimization off: how close the "
+                "ControlNet alone brings the motion to the controls." if has_method(res, "no-optimization@raw") else ""),
              "", "| " + " | ".join(head) + " |", "|---|" + "|".join(["---:"] * len(README_KEYS)) + "|"]
     for key, label in README_ROWS:
         if not any(r["method"] == key for r in res["rows"]):
