@@ -1,7 +1,8 @@
 """How far the output gate opens the root, and the x0 pelvis error that follows, on the
 validation motions of each source with the whole trajectory given (one denoiser call per noise
 level, the training diagnostics' probe): tells a ControlNet that does not follow an unseen
-source's paths at all from one that follows them in a single step but loses them over a chain.
+source's paths at all from one that follows them in a single step but loses them over a chain
+(`benchmarks.gate_chain` follows the gate over the chain itself).
 
     python -m benchmarks.gate_probe CHECKPOINT [CHECKPOINT ...] [--sources bandai2 open] [--motions 24]
 """

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Reproduces the shipped default model from scratch on a CPU machine (or a GPU, if present):
 # data → base → three ControlNets → one checkpoint folder with two variants → evaluation.
-# About 3.5 hours on 2 CPU cores (base 1.7 h, the shipped ControlNet 1 h on one core, the two variants
-# 2x20 min). Re-running resumes every stage from its last checkpoint.
+# About 5 hours on 2 CPU cores (base 1.7 h, then the three ControlNets one after another, each about 1 h,
+# 3 452 steps at batch 16). Re-running resumes every stage from its last checkpoint.
 #
 # The data includes Bandai-Namco-Research-Motiondataset-2 (CC BY-NC 4.0), so the weights are
 # non-commercial. For commercial terms, train on the permissive open corpus alone:
@@ -19,8 +19,8 @@ ikmo train base --config configs/default/base.yaml --data "$DATA"
 for name in dual single norot; do
   ikmo train control --config "configs/default/control_$name.yaml" --data "$DATA"
 done
-# The shipped ControlNet stops at its config's stop_at, part-way along a longer cosine schedule, so its
+# The ControlNets stop at their configs' stop_at, part-way along a longer cosine schedule, so their
 # weights are in last/ (a resumable state), not final/.
 ikmo train assemble runs/default/control_dual/last -o "$OUT" \
-  --variant single=runs/default/control_single/final --variant no-rotation=runs/default/control_norot/final
+  --variant single=runs/default/control_single/last --variant no-rotation=runs/default/control_norot/last
 ikmo eval --model "$OUT" --data "$DATA" --rotations

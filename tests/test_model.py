@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 import torch
 
@@ -61,6 +63,7 @@ VARIANTS = {
     "skip": ControlConfig(feature_hint=True, output_skip=True, encoder_init="default"),
     "gate": ControlConfig(feature_hint=True, output_gate=True, encoder_init="default"),
     "gate-between": ControlConfig(feature_hint=True, output_gate=True, encoder_init="default", root_gate="between"),
+    "gate-hint": ControlConfig(feature_hint=True, output_gate=True, encoder_init="default", root_gate="between", gate_reads="hint"),
 }
 
 
@@ -124,6 +127,37 @@ def test_the_between_gate_leaves_the_root_after_the_last_point_to_the_model(tiny
     torch.testing.assert_close(out[0, 13:, :4], plain[0, 13:, :4])
     with pytest.raises(ValueError, match="root_gate"):
         ControlConfig(feature_hint=True, output_gate=True, root_gate="everywhere")
+
+
+def test_a_gate_that_reads_the_hint_opens_alike_for_any_motion(tiny) -> None:
+    """``gate_reads="hint"``: how far the gate opens depends on the hint and the noise level, not on
+    the motion being denoised (a hidden-state gate opened half as far on unseen sources); a
+    hidden-state gate trained the same way does depend on it."""
+    torch.manual_seed(0)
+    joints = torch.randn(1, 20, 22, 3)
+    traj_mask = torch.zeros(1, 20, dtype=torch.bool)
+    traj_mask[0, [0, 6, 15]] = True
+    controls = Controls(joints[:, :, 0] * traj_mask[..., None], traj_mask, torch.zeros_like(joints), torch.zeros(1, 20, dtype=torch.bool))
+    x, t, text, mask = _batch(1)
+    other = torch.randn_like(x) * 3
+    weights = {}
+    for reads in ("hint", "hidden"):
+        cfg = replace(VARIANTS["gate-hint"], gate_reads=reads)
+        net = MotionControlNet.from_denoiser(tiny, cfg, 22).eval()
+        with torch.no_grad():  # a trained gate: nothing of it zero
+            for p in net.gate.parameters():
+                p.normal_(0.0, 0.3)
+        inputs = encoder_inputs(controls, HUMANML3D, cfg, (torch.zeros(263), torch.ones(263)))
+        seen = []
+        hook = net.gate.linear.register_forward_hook(lambda _m, _i, out, seen=seen: seen.append(out))
+        for motion in (x, other):
+            net(motion, t, text, mask, inputs)
+        hook.remove()
+        weights[reads] = seen
+    torch.testing.assert_close(weights["hint"][0], weights["hint"][1])
+    assert not torch.allclose(weights["hidden"][0], weights["hidden"][1])
+    with pytest.raises(ValueError, match="gate_reads"):
+        ControlConfig(feature_hint=True, output_gate=True, gate_reads="text")
 
 
 def test_feature_hints_need_the_stats_and_the_dual_mode() -> None:

@@ -275,7 +275,7 @@ def test_assemble_replaces_the_main_model_and_keeps_the_stored_variants(dataset,
 
 REPO = Path(__file__).resolve().parents[1]
 RECIPE_KEYS = ("steps", "batch_size", "lr", "head_lr_mult", "root_loss_weight", "traj_loss", "pose_loss", "warmup",
-               "lr_schedule", "seed", "task")
+               "lr_schedule", "seed", "task", "drift_augment")
 
 
 @pytest.mark.parametrize("path", sorted((REPO / "configs").rglob("*.yaml")), ids=lambda p: str(p.relative_to(REPO)))
@@ -283,16 +283,22 @@ def test_every_config_in_the_repo_loads(path: Path) -> None:
     assert load_train_config(path).task in ("base", "control")
 
 
-def test_the_default_recipe_is_what_trained_the_shipped_controlnet() -> None:
-    """configs/default/control_dual.yaml is documented as the shipped model's recipe: the
-    checkpoint's own training record must agree with it, step for step."""
+@pytest.mark.parametrize(("recipe_name", "stored"), [("control_dual", "."), ("control_single", "variants/single"),
+                                                     ("control_norot", "variants/no-rotation")])  # fmt: skip
+def test_the_default_recipes_are_what_trained_the_shipped_controlnets(recipe_name: str, stored: str) -> None:
+    """configs/default/ is documented as the shipped model's recipe: each stored ControlNet's own
+    training record must agree with its config, step for step."""
+    import dataclasses
     import json
 
     from ikmo.model.config import ControlConfig
+    from ikmo.train.config import TrainConfig
 
-    recipe = load_train_config(REPO / "configs" / "default" / "control_dual.yaml")
-    meta = json.loads((REPO / "python" / "ikmo" / "assets" / "default" / "config.json").read_text())["meta"]
-    trained = load_train_config(None, **{k: meta["train"][k] for k in RECIPE_KEYS}, control=meta["train"]["control"], base="x")
+    recipe = load_train_config(REPO / "configs" / "default" / f"{recipe_name}.yaml")
+    meta = json.loads((REPO / "python" / "ikmo" / "assets" / "default" / stored / "config.json").read_text())["meta"]
+    defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}  # what a record from before a key existed had
+    record = {k: meta["train"].get(k, defaults[k]) for k in RECIPE_KEYS}
+    trained = load_train_config(None, **record, control=meta["train"]["control"], base="x")
     assert {k: getattr(trained, k) for k in RECIPE_KEYS} == {k: getattr(recipe, k) for k in RECIPE_KEYS}
     assert ControlConfig.from_dict(trained.control) == ControlConfig.from_dict(recipe.control)
     assert meta["step"] == (recipe.stop_at or recipe.steps)

@@ -1,8 +1,9 @@
 # Stage 2: the shipped Motion ControlNet (trajectory + pose encoders, pose rotations up to 15°) with
-# feature hints, the output gate (the root only from the start to the last given point) and a spline
-# root hint: configs/experiments/control_gate_spline_between_cpu.yaml on the base of stage 1.
-# About 60 min on an idle CPU core (1 step/s at batch 16). Its record: docs/training.md; trained on
-# to step 5 500 it was worse on both the controls and the text (control_gate_spline_between_long_cpu.yaml).
+# feature hints, the output gate (the root only from the start to the last given point), a spline
+# root hint and root drift augmentation (half the noisy inputs made from their clip walked along a
+# bent path, so the gate keeps trusting the hint where the sampler's own motion drifts):
+# configs/experiments/control_gate_drift_between_cpu.yaml on the base of stage 1. About 60 min on
+# an idle CPU core (1 step/s at batch 16). Its record: docs/training.md.
 task: control
 data: ${IKMO_CACHE}/data/open+bandai2
 base: runs/default/base/final
@@ -15,6 +16,7 @@ lr: 0.0002
 head_lr_mult: 10.0
 root_loss_weight: 5.0
 traj_loss: 1.0
+drift_augment: 0.5
 warmup: 200
 lr_schedule: cosine
 bf16: false

@@ -103,6 +103,10 @@ class ControlConfig:
     # still, which a caption such as "runs forward" contradicts; with one or two given points
     # that is half the motion or more (docs/training.md, "The root gate only up to the last given point").
     root_gate: str = "path"
+    # What the gate reads: "hidden", the hint's masks and flags, the noise level and the copy's
+    # last hidden state; or "hint", all but the hidden state, so that it opens as far on motions
+    # unlike its training data (docs/training.md, "Why the learned control lost unseen paths").
+    gate_reads: str = "hidden"
     extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -116,6 +120,8 @@ class ControlConfig:
             raise ValueError(f"control hint_path: expected 'linear' or 'spline', got {self.hint_path!r}")
         if self.root_gate not in ("path", "between"):
             raise ValueError(f"control root_gate: expected 'path' or 'between', got {self.root_gate!r}")
+        if self.gate_reads not in ("hidden", "hint"):
+            raise ValueError(f"control gate_reads: expected 'hidden' or 'hint', got {self.gate_reads!r}")
         if self.feature_hint and self.mode != "dual":
             raise ValueError("control feature_hint: only the dual mode has it")
         if self.encoder_init not in ("zero", "default"):

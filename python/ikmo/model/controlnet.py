@@ -17,7 +17,6 @@ the pelvis and the keyframe joints.
 from __future__ import annotations
 
 import copy
-import functools
 from collections.abc import Callable
 
 import torch
@@ -25,6 +24,7 @@ from torch import nn
 
 from ikmo.model.config import ControlConfig, ModelConfig
 from ikmo.model.denoiser import MotionDenoiser, condition_token, key_padding
+from ikmo.model.gate import HintGate
 
 # The denoiser parts the ControlNet copies (its trainable copy of the encoder).
 COPIED = ("input_proj", "time_embed", "text_proj", "layers")
@@ -69,54 +69,6 @@ class SkipHead(nn.Module):
         return self.linear(hint) + self.mlp(torch.cat([hint, hidden], dim=-1))
 
 
-#: The gate's view of the noise level s in [0, 1]: enough for a linear gate to open at high noise only.
-NOISE_CODES = (lambda s: s, lambda s: s * s, lambda s: torch.relu(s - 0.5))
-
-
-class HintGate(nn.Module):
-    """The output gate: per frame, one weight in [0, 1] for the root's features and one for the
-    keyframe's joints, from the hint's masks and flags and the copy's last hidden state; the
-    denoiser's output moves that far towards the hint where the hint is given. ``root_extent``
-    (``ControlConfig.root_gate``) says where the root hint counts as given: on every frame of a
-    motion with a trajectory (``"path"``), or up to its last given point (``"between"``)."""
-
-    def __init__(self, n_joints: int, hidden_dim: int, root_extent: str = "path") -> None:
-        super().__init__()
-        from ikmo.control_hints import hint_dim
-
-        self.n_joints = n_joints
-        self.root_extent = "path_given" if root_extent == "path" else "inside"
-        masks = hint_dim(n_joints) - 4 - 3 * (n_joints - 1)  # per-joint mask and flags
-        self.linear = nn.Linear(masks + len(NOISE_CODES) + hidden_dim, 2)
-        nn.init.zeros_(self.linear.weight)
-        nn.init.zeros_(self.linear.bias)
-
-    def forward(self, hint: torch.Tensor, hidden: torch.Tensor, noise_level: torch.Tensor) -> Callable[[torch.Tensor], torch.Tensor]:
-        """``noise_level [B]``: the step over the schedule's length (0 clean, 1 pure noise): how much
-        the hint is worth against the model's own prediction depends on it most."""
-        from ikmo.control_hints import hint_parts
-
-        parts = hint_parts(hint, self.n_joints)
-        codes = torch.stack([f(noise_level.to(hint.dtype)) for f in NOISE_CODES], dim=-1)[:, None].expand(-1, hint.shape[1], -1)
-        # Clamped to [0, 1] going forward (exactly 0 at the zero start), straight through going
-        # back: a plain clamp has no gradient at its bounds, and the gate starts on one.
-        raw = self.linear(torch.cat([parts["joint_mask"], parts["flags"], codes, hidden], dim=-1))
-        gate = raw + (raw.clamp(0.0, 1.0) - raw).detach()
-        root_w = gate[..., :1] * parts[self.root_extent]
-        ric_w = gate[..., 1:] * parts["joint_mask"].repeat_interleave(3, dim=-1)
-        return functools.partial(blend_towards_hint, root=parts["root"], ric=parts["ric"], root_w=root_w, ric_w=ric_w)
-
-
-def blend_towards_hint(
-    out: torch.Tensor, *, root: torch.Tensor, ric: torch.Tensor, root_w: torch.Tensor, ric_w: torch.Tensor
-) -> torch.Tensor:
-    """The denoiser's output with its root and ric features moved by the gate's weights."""
-    r = 4 + ric.shape[-1]
-    moved_root = out[..., :4] + root_w * (root - out[..., :4])
-    moved_ric = out[..., 4:r] + ric_w * (ric - out[..., 4:r])
-    return torch.cat([moved_root, moved_ric, out[..., r:]], dim=-1)
-
-
 class MotionControlNet(nn.Module):
     """Produces per-layer residuals for a :class:`MotionDenoiser` from control signals."""
 
@@ -140,7 +92,7 @@ class MotionControlNet(nn.Module):
                 if control_cfg.output_skip:
                     self.skip = SkipHead(hint_dim(n_joints), d, h, model_cfg.feature_dim)
                 if control_cfg.output_gate:
-                    self.gate = HintGate(n_joints, d, control_cfg.root_gate)
+                    self.gate = HintGate(n_joints, d, control_cfg.root_gate, control_cfg.gate_reads)
         else:
             self.hint_encoder = FrameEncoder(4 * n_joints, h, d, zero)  # global xyz + valid per joint
         # The trainable copy (filled by `from_denoiser`; random init otherwise).

@@ -81,6 +81,10 @@ class TrainConfig:
     # at speeds no clip had.
     speed_augment: tuple[float, ...] = ()
     speed_share: float = 0.5
+    # Control task: the share of noisy inputs made from their clip walked along a bent path
+    # (ikmo.train.drift), the target staying the clip, so the gate learns to trust the hint
+    # where the sampler's own motion has drifted from it. 0: off.
+    drift_augment: float = 0.0
 
     def __post_init__(self) -> None:
         if self.task not in ("base", "control"):
@@ -96,6 +100,10 @@ class TrainConfig:
             raise ConfigError(f"speed_augment: expected [lo, hi] with {MIN_SPEED} <= lo <= hi <= {MAX_SPEED}, got {list(self.speed_augment)}")
         if not 0.0 <= self.speed_share <= 1.0:
             raise ConfigError(f"speed_share: expected a share in [0, 1], got {self.speed_share}")
+        if not 0.0 <= self.drift_augment <= 1.0:
+            raise ConfigError(f"drift_augment: expected a share in [0, 1], got {self.drift_augment}")
+        if self.drift_augment > 0 and self.task != "control":
+            raise ConfigError("drift_augment: only the control task has a hint to trust")
         if not 0.0 <= self.generated_captions <= 1.0:
             raise ConfigError(f"generated_captions: expected a share in [0, 1], got {self.generated_captions}")
         if not (self.head_lr_mult > 0 and math.isfinite(self.head_lr_mult)):

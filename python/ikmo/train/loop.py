@@ -32,6 +32,7 @@ from ikmo.text import load_text_encoder
 from ikmo.train.batches import Sharding, StepBatches
 from ikmo.train.config import ConfigError, TrainConfig
 from ikmo.train.control_loss import control_position_loss
+from ikmo.train.drift import drift_roots
 from ikmo.train.state import has_state, load_optimizer_state, optimizer_to_files
 from ikmo.utils.atomic import atomic_path
 
@@ -259,7 +260,8 @@ def train(cfg: TrainConfig, *, progress: bool = True, on_save: Callable[[int, Pa
         lo, hi = (cfg.timesteps[0], min(cfg.timesteps[1], schedule.steps)) if cfg.timesteps else (0, schedule.steps)
         t = torch.randint(lo, hi, (b,), generator=gen)
         noise = torch.randn(x0.shape, generator=gen)
-        x_t = schedule.add_noise(x0, noise, t) * mask[..., None]
+        noised = x0 if cfg.drift_augment == 0 else drift_roots(x0, batch["length"], mean, std, cfg.drift_augment, gen)
+        x_t = schedule.add_noise(noised, noise, t) * mask[..., None]
         keep = torch.rand(b, generator=gen) >= model_cfg.text_drop_prob
         text = torch.stack([table[c] for c in batch["caption"]])
         x0, x_t, t, keep, text, mask_d = (v.to(device) for v in (x0, x_t, t, keep, text, mask))
