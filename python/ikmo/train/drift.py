@@ -31,7 +31,8 @@ def drift_roots(x0: torch.Tensor, lengths: torch.Tensor, mean: torch.Tensor, std
     rotation velocity (a half-angle per frame, HumanML3D's feature 0) raised by a constant that
     turns the body by up to :data:`MAX_DRIFT_TURN` over the clip, the velocities (features 1-2)
     scaled by a factor in :data:`DRIFT_SPEED`. The poses (in the body's own frame) are kept, so
-    the drifted clip is the same movement walked along another path. Returns a new tensor."""
+    the drifted clip is the same movement walked along another path. A new tensor, or ``x0``
+    itself when no clip is drawn."""
     b, t, _ = x0.shape
     picked = torch.rand(b, generator=generator) < share
     turn = (torch.rand(b, generator=generator) * 2 - 1) * MAX_DRIFT_TURN
