@@ -208,7 +208,11 @@ def test_an_interrupted_run_resumes_from_its_shards(data, model, evaluator, tmp_
     notes = []
     resumed = evaluate(model, data, methods, proto, evaluator, progress=False, work_dir=tmp_path / "shards", log=notes.append)
     assert resumed["timing"]["resumed_shards"] == 1 and any("resumed" in n for n in notes)
-    assert resumed["timing"]["uninterrupted_seconds"] > resumed["timing"]["total_seconds"]
+    timing = resumed["timing"]
+    # The reused shard's cost is counted in: compared unrounded, since a tiny shard can take
+    # under the 0.1 s the totals are rounded to.
+    assert timing["resumed_seconds"] > 0
+    assert timing["uninterrupted_seconds"] == pytest.approx(timing["total_seconds"] + timing["resumed_seconds"], abs=0.11)
     assert [r["metrics"] for r in resumed["rows"]] == [r["metrics"] for r in whole["rows"]]
 
 

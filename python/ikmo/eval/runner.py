@@ -713,6 +713,7 @@ def evaluate(
                    # This run's time plus what its reused shards cost when they were made: the
                    # time of an uninterrupted run (NaN when a reused shard did not record it).
                    "uninterrupted_seconds": round(time.time() - t_start + resumed_seconds, 1),
+                   "resumed_seconds": round(resumed_seconds, 3),
                    "per_method": {k: {"generation_seconds": round(v, 1)} for k, v in seconds.items()}},
         "rows": out_rows,
         "sanity": sanity,
