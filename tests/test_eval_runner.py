@@ -138,6 +138,16 @@ def test_cli_eval_writes_every_file_and_the_paper_tables(data, model, evaluator_
     for key in ("r_precision_top1", "r_precision_top3", "matching_score"):
         assert found[key]["value_a"] == pytest.approx(ours["metrics"][key]["mean"], abs=1e-12), key
         assert found[key]["difference"] == 0.0
+    # Two rows of one run pair too (the rotation study: both models under the same rotated poses):
+    # each side's value is its own row's, the differences are theirs.
+    rotated = {c["metric"]: c for c in compare_runs(out, out, row="ours+rot", resamples=50, row_b="no-rotation+rot")}
+    rows = {r["method"]: r["metrics"] for r in json.loads((out / "results.json").read_text())["rows"] if r["level"] == "mean"}
+    for key in ("avg_err", "jerk"):
+        a, b = rows["ours+rot"][key]["mean"], rows["no-rotation+rot"][key]["mean"]
+        assert (rotated[key]["value_a"], rotated[key]["value_b"]) == (pytest.approx(a, abs=1e-9), pytest.approx(b, abs=1e-9)), key
+    assert any(c["difference"] != 0.0 for c in rotated.values())
+    two = CliRunner().invoke(app, ["eval", "compare", str(out), str(out), "--row", "ours+rot", "--row-b", "no-rotation+rot"])
+    assert two.exit_code == 0 and "A = ours+rot of" in two.output, two.output
 
 
 def test_a_missing_variant_is_skipped_with_the_reason(data, model, evaluator, tmp_path) -> None:

@@ -227,3 +227,23 @@ def test_the_eval_flags_choose_levels_sources_and_smoothing() -> None:
     assert _protocol("default", False, False, None, **flags, smoothing=None, levels=None, sources=None, exclude_sources=None) == PROTOCOLS["default"]
     with pytest.raises(ValueError, match="sparsity level"):
         _protocol("default", False, False, None, **flags, smoothing=None, levels=("x",), sources=None, exclude_sources=None)
+
+
+def test_the_guidance_flag_sets_motion_optimization_over_the_protocol() -> None:
+    """`ikmo eval --guidance final_iters=1000 --guidance early_cap=none`: typed values laid over
+    the protocol's own settings (the fast schedule's retry_rounds=0 stays); an unknown key, a
+    value of the wrong kind or one out of range is refused by name."""
+    from ikmo.diffusion.guidance import GuidanceConfig, parse_overrides
+    from ikmo.eval.cli import _protocol
+    from ikmo.eval.protocol import PROTOCOLS
+
+    flags = {"seeds": None, "steps": None, "seed": None, "motions": None, "limit": None, "smoothing": None, "levels": None,
+             "sources": None, "exclude_sources": None}
+    p = _protocol("default", False, False, None, **flags, guidance=("final_iters=1000", "tau=12.5", "early_cap=none"))
+    assert p.guidance == {**PROTOCOLS["default"].guidance, "final_iters": 1000, "tau": 12.5, "early_cap": None}
+    assert GuidanceConfig(**p.guidance).final_iters == 1000 and PROTOCOLS["default"].guidance.get("final_iters") is None
+    assert parse_overrides(["objective=joints"]) == {"objective": "joints"}
+    for bad, match in (("final_iter=10", "KEY one of"), ("final_iters", "KEY=VALUE"), ("final_iters=1.5", "expects int"),
+                       ("tau=-1", "non-negative"), ("objective=x", "objective")):
+        with pytest.raises(ValueError, match=match):
+            parse_overrides([bad])

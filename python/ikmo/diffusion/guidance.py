@@ -34,7 +34,7 @@ every joint on keyframes), scaled by ``20 / max keyframes`` as OmniControl does.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 import torch
@@ -97,6 +97,34 @@ class GuidanceConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+def parse_overrides(items: list[str] | tuple[str, ...]) -> dict[str, object]:
+    """``["final_iters=1000", "tau=10"]`` → ``{"final_iters": 1000, "tau": 10.0}``, each value
+    cast to its :class:`GuidanceConfig` field's type and the whole checked by building a config:
+    a command line's ``--guidance KEY=VALUE`` gets a clear error for an unknown key or a value of
+    the wrong kind instead of a silently ignored setting."""
+    kinds = {f.name: f.type for f in fields(GuidanceConfig)}
+    out: dict[str, object] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        key, raw = key.strip(), raw.strip()
+        if not sep or key not in kinds:
+            raise ValueError(f"--guidance {item!r}: expected KEY=VALUE with KEY one of {', '.join(kinds)}")
+        kind = str(kinds[key])
+        try:
+            if raw.lower() == "none" and "None" in kind:
+                out[key] = None
+            elif kind.startswith("int"):
+                out[key] = int(raw)
+            elif kind.startswith("float"):
+                out[key] = float(raw)
+            else:
+                out[key] = raw
+        except ValueError:
+            raise ValueError(f"--guidance {item!r}: {key} expects {kind}, got {raw!r}") from None
+    GuidanceConfig(**out)  # the config's own range checks
+    return out
 
 
 #: Feature dims ``0:3`` of both layouts: the root's rotational and linear (x/z) velocity;

@@ -34,6 +34,7 @@ def eval_cmd(
     motions: int | None = typer.Option(None, "--motions", help="Test motions per level, stratified by source, one per take (0: all)."),
     schedule: str | None = typer.Option(None, "--schedule", help=f"A named schedule's steps and Motion Optimization ({schedule_help()}; default: the protocol's, ikmo generate's)."),
     steps: int | None = typer.Option(None, "--steps", help="Sampling steps (overrides the protocol and --schedule)."),
+    guidance: list[str] = typer.Option([], "--guidance", help="Motion Optimization setting KEY=VALUE over the protocol's (repeatable: final_iters=1000, early_iters=2, ...); a method's own settings still win."),
     smoothing: float | None = typer.Option(None, "--smoothing", min=0.0, max=1e4, help="Finishing's jitter removal and legs' smoothing, λ (default: ikmo generate's; 0: off)."),
     level: list[str] = typer.Option([], "--level", help="Sparsity levels to run instead of the protocol's (repeatable: 1, 2, 5, every10, 25%, 100%, ...)."),
     source: list[str] = typer.Option([], "--source", help="Keep only the test motions of this source (repeatable; bandai2, cmu, ...)."),
@@ -78,7 +79,7 @@ def eval_cmd(
         from ikmo.eval.runner import evaluate
 
         proto = _protocol(protocol, quick, full, schedule, seeds=seeds, steps=steps, seed=seed, motions=motions, limit=limit,
-                          smoothing=smoothing, levels=tuple(level) or None, sources=tuple(source) or None, exclude_sources=tuple(exclude_source) or None)
+                          smoothing=smoothing, guidance=tuple(guidance), levels=tuple(level) or None, sources=tuple(source) or None, exclude_sources=tuple(exclude_source) or None)
         methods = select_methods(ablation, rotations)
         ranks, device = from_environment(device)
         ev = load_t2m(t2m_evaluator, glove_dir=glove, stats_dir=t2m_stats) if t2m_evaluator is not None else None
@@ -119,12 +120,17 @@ def _protocol(name: str, quick: bool, full: bool, schedule: str | None = None, *
     if name not in PROTOCOLS:
         raise typer.BadParameter(f"--protocol: expected one of {', '.join(PROTOCOLS)}, got {name!r}")
     motions, limit, levels = overrides.pop("motions"), overrides.pop("limit"), overrides.pop("levels", None)
+    guidance = overrides.pop("guidance", ())
     proto = PROTOCOLS[name]
     if levels:  # multimodality moves to the first level when its own is not run
         proto = replace(proto, levels=levels, mm_level=proto.mm_level if proto.mm_level in levels else levels[0])
     if schedule is not None:
         plan = get_schedule(schedule)
         proto = replace(proto, steps=plan.steps, guidance=dict(plan.guidance), cfg_min_t=plan.cfg_min_t)
+    if guidance:
+        from ikmo.diffusion.guidance import parse_overrides
+
+        proto = replace(proto, guidance={**proto.guidance, **parse_overrides(guidance)})
     proto = proto.with_overrides(**overrides)
     if motions is not None:
         proto = replace(proto, motions=motions if motions > 0 else None)
@@ -182,6 +188,7 @@ def compare_cmd(
     a: Path = typer.Argument(..., help="Results folder A (from `ikmo eval`)."),
     b: Path = typer.Argument(..., help="Results folder B: the same protocol, motions and seeds."),
     row: str = typer.Option("ours", "--row", help="Which row of each run to compare (ours, no-controlnet, ours@raw, ...)."),
+    row_b: str | None = typer.Option(None, "--row-b", help="B's row, where it differs (two rows of one run: --row ours+rot --row-b no-rotation+rot)."),
 ) -> None:
     """Paired comparison of one row of two runs (two checkpoints, or two builds): per-metric
     difference, 95 % bootstrap interval, Holm-adjusted p and the margin verdict."""
@@ -191,10 +198,10 @@ def compare_cmd(
     from ikmo.eval.compare import compare_runs, render
 
     try:
-        found = compare_runs(a, b, row)
+        found = compare_runs(a, b, row, row_b=row_b)
     except (IkmoError, ValueError) as e:
         _fail(e)
-    Console().print(render(found, a, b, row), markup=False, highlight=False)
+    Console().print(render(found, a, b, row, row_b), markup=False, highlight=False)
 
 
 def _command_line(ctx: typer.Context) -> str:

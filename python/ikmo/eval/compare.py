@@ -35,8 +35,10 @@ def load_per_motion(folder: Path, row: str) -> dict[str, np.ndarray]:
     return found
 
 
-def compare_runs(a: Path, b: Path, row: str = "ours", resamples: int = 1000) -> list[dict[str, Any]]:
-    """Paired comparisons ``A − B`` of ``row`` for every shared metric, Holm-corrected."""
+def compare_runs(a: Path, b: Path, row: str = "ours", resamples: int = 1000, row_b: str | None = None) -> list[dict[str, Any]]:
+    """Paired comparisons ``A − B`` of ``row`` (of B: ``row_b``, default the same) for every shared
+    metric, Holm-corrected. Two rows of one run pair too (``a == b``): the rotation study's
+    models under the same rotated poses."""
     ra, rb = load_results(a), load_results(b)
     for key in ("items",):
         if ra["data"].get(key) != rb["data"].get(key):
@@ -44,7 +46,7 @@ def compare_runs(a: Path, b: Path, row: str = "ours", resamples: int = 1000) -> 
     for key in ("levels", "seeds", "seed"):
         if ra["protocol"].get(key) != rb["protocol"].get(key):
             raise ValueError(f"{a} and {b} differ in protocol {key} ({ra['protocol'].get(key)} vs {rb['protocol'].get(key)})")
-    pa, pb = load_per_motion(Path(a), row), load_per_motion(Path(b), row)
+    pa, pb = load_per_motion(Path(a), row), load_per_motion(Path(b), row_b or row)
     n = pa["emb"].shape[2]
     idx = stats.bootstrap_indices(n, resamples, 0)
     found = []
@@ -117,8 +119,9 @@ def non_inferiority(c: dict[str, Any]) -> str:
     return "worse" if lo > margin else "inconclusive"
 
 
-def render(found: list[dict[str, Any]], a: Path, b: Path, row: str) -> str:
-    lines = [f"{row}: A = {a}, B = {b} (A − B, paired over the same motions and seeds)", "",
+def render(found: list[dict[str, Any]], a: Path, b: Path, row: str, row_b: str | None = None) -> str:
+    head = f"{row}: A = {a}, B = {b}" if row_b in (None, row) else f"A = {row} of {a}, B = {row_b} of {b}"
+    lines = [f"{head} (A − B, paired over the same motions and seeds)", "",
              f"{'metric':28s} {'A':>10s} {'B':>10s} {'A − B':>11s}  {'95 % interval':>24s}  {'p (Holm)':>9s}  "
              f"{'margin':>9s}  {'difference':13s} A vs B"]
     for c in found:
