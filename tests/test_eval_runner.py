@@ -226,6 +226,37 @@ def test_an_interrupted_run_resumes_from_its_shards(data, model, evaluator, tmp_
     assert [r["metrics"] for r in resumed["rows"]] == [r["metrics"] for r in whole["rows"]]
 
 
+def test_kept_shards_are_reused_per_method_by_the_weights_it_reads(data, model, evaluator, tmp_path) -> None:
+    """Retraining one variant or editing the model card keeps the other methods' finished shards;
+    a method whose own weights changed is made again."""
+    import os
+
+    copy = tmp_path / "model"
+    shutil.copytree(model, copy)
+    proto = EvalProtocol(name="t", motions=3, levels=("5",), seeds=1, steps=2, guidance=FAST, mm_motions=0, mm_level="5")
+    methods = select_methods(["none", "single-mechanism"], False)
+    work = tmp_path / "shards"
+
+    def run() -> dict:
+        return evaluate(copy, data, methods, proto, evaluator, progress=False, work_dir=work, log=lambda m: None)
+
+    first = run()
+    count = {k: len(list(work.glob(f"*/{k}-*.npz"))) for k in ("ours", "single-mechanism")}
+    assert first["timing"]["resumed_shards"] == 0 and min(count.values()) >= 1
+
+    def touch(path: Path) -> None:
+        st = path.stat()
+        os.utime(path, (st.st_atime, st.st_mtime + 10))
+
+    (copy / "MODEL_CARD.md").write_text("# edited\n")
+    touch(copy / "variants" / "single" / "model.safetensors")
+    again = run()
+    assert again["timing"]["resumed_shards"] == count["ours"]  # single's were made again, ours reused
+    touch(copy / "model.safetensors")  # the main checkpoint (the base every variant runs on)
+    assert run()["timing"]["resumed_shards"] == 0
+    assert [r["metrics"] for r in again["rows"]] == [r["metrics"] for r in first["rows"]]
+
+
 def test_inputs_that_do_not_fit_get_clear_errors(data, model, evaluator, tmp_path) -> None:
     kit = tmp_path / "kit"
     (kit / "new_joint_vecs").mkdir(parents=True)

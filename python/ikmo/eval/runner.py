@@ -591,8 +591,9 @@ def evaluate(
     sources = [infos[i].source for i in items]
     seeds = [prepare_seed(ds, items, protocol, s) for s in range(protocol.seeds)]
 
-    ident = identity({"model": str(model_path.resolve()), "model_config": pipes.main.model_cfg.to_dict(),
-                      "weights": _weights_stamp(model_path), "data": fp, "evaluator": ev.identity,
+    # The weights are checked per shard (``weights_id``), each method against the files it reads,
+    # so retraining one variant or editing the model card keeps the other methods' shards.
+    ident = identity({"model": str(model_path.resolve()), "model_config": pipes.main.model_cfg.to_dict(), "data": fp, "evaluator": ev.identity,
                       "protocol": protocol.to_dict(), "items": items})
     store = ShardStore(Path(work_dir) if work_dir is not None else None, ident)
     shards = plan_shards(runnable, protocol, n)
@@ -604,6 +605,7 @@ def evaluate(
     bar = tqdm(total=total, desc=f"eval{f' rank {ranks.rank}' if ranks.world > 1 else ''}", unit="motion",
                disable=not progress, dynamic_ncols=True)
     resumed, resumed_seconds = 0, 0.0
+    weights = {v: identity(_weights_stamp(model_path, v)) for v in {m.variant for m in runnable}}
     produced: dict[str, dict[str, np.ndarray]] = {}
     seconds: dict[str, float] = {m.key: 0.0 for m in runnable}
     work = [(name, m, lambda m=m, s=s, jobs=jobs: generate_shard(pipes.get(m.variant), m, ev, seeds[s], jobs, protocol, skel), len(jobs))
@@ -614,10 +616,13 @@ def evaluate(
     for name, m, make, size in work:
         bar.set_postfix_str(name.rsplit("-", 1)[0])
         got = store.load(name)
+        if got is not None and str(got.get("weights_id", "")) != weights[m.variant]:
+            got = None  # made with other weights of this method: a retrained model or variant
         if got is None:
             t0 = time.time()
             got = make()
             got["seconds"] = np.float64(time.time() - t0)  # what the shard cost, kept for a resumed run's timing
+            got["weights_id"] = np.array(weights[m.variant])
             store.save(name, got)
         else:
             resumed += 1
@@ -726,9 +731,14 @@ def evaluate(
     }
 
 
-def _weights_stamp(path: Path) -> list[tuple[str, int, int]]:
-    """Names, sizes and modification times of a checkpoint's files (a retrained model is new)."""
-    return sorted((str(p.relative_to(path)), p.stat().st_size, int(p.stat().st_mtime)) for p in path.rglob("*") if p.is_file())
+def _weights_stamp(path: Path, variant: str | None = None) -> list[tuple[str, int, int]]:
+    """Names, sizes and modification times of the files a method's weights come from (a
+    retrained model is new): the checkpoint's own files but its Markdown, and for a variant that
+    variant's folder; the other variants and the model card are not part of it."""
+    files = [p for p in path.iterdir() if p.is_file() and p.suffix != ".md"]
+    if variant is not None:
+        files += [p for p in (path / "variants" / variant).rglob("*") if p.is_file()]
+    return sorted((str(p.relative_to(path)), p.stat().st_size, int(p.stat().st_mtime)) for p in files)
 
 
 def _sanity(agg: Aggregator, real: RowData, shuffled_text: list[np.ndarray], protocol: EvalProtocol) -> dict[str, Any]:
