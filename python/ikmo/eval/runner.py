@@ -593,8 +593,8 @@ def evaluate(
 
     # The weights are checked per shard (``weights_id``), each method against the files it reads,
     # so retraining one variant or editing the model card keeps the other methods' shards.
-    ident = identity({"model": str(model_path.resolve()), "model_config": pipes.main.model_cfg.to_dict(), "data": fp, "evaluator": ev.identity,
-                      "protocol": protocol.to_dict(), "items": items})
+    ident = identity({"model": str(model_path.resolve()), "model_config": pipes.main.model_cfg.to_dict(), "data": fp,
+                      "evaluator": ev.identity, "protocol": protocol.to_dict(), "items": items})
     store = ShardStore(Path(work_dir) if work_dir is not None else None, ident)
     shards = plan_shards(runnable, protocol, n)
     mm_methods = [m for m in runnable if m.key in protocol.mm_methods and protocol.mm_motions > 0]
