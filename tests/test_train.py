@@ -143,14 +143,17 @@ def test_the_position_loss_root_weight_and_path_velocity_train_and_are_logged(da
     base = train(_cfg(dataset, tmp_path / "base"), progress=False)
     control = {"mode": "dual", "traj_velocity": True}
     run = train(_cfg(dataset, tmp_path / "ctrl", task="control", base=str(base.final), steps=4, control=control,
-                     traj_loss=1.0, pose_loss=0.5, root_loss_weight=20.0), progress=False)  # fmt: skip
+                     traj_loss=1.0, pose_loss=0.5, keyframe_kink_loss=10.0, root_loss_weight=20.0),
+                progress=False)  # fmt: skip
     with (tmp_path / "ctrl" / "log.csv").open() as f:
         rows = list(csv.DictReader(f))
-    assert all(float(r["loss_traj"]) > 0 and float(r["loss_pose"]) >= 0 for r in rows)
+    assert all(float(r["loss_traj"]) > 0 and float(r["loss_pose"]) >= 0 and float(r["loss_keyframe_kink"]) >= 0 for r in rows)
     ckpt = Checkpoint.load(run.final)
     assert ckpt.control_cfg.traj_velocity and ckpt.controlnet.traj_encoder.net[0].in_features == 8
     with pytest.raises(ConfigError, match="root_loss_weight"):
         _cfg(dataset, tmp_path / "x", root_loss_weight=-1.0)
+    with pytest.raises(ConfigError, match="keyframe_kink_frame: expected one of pelvis, world, got 'hips'"):
+        _cfg(dataset, tmp_path / "x", keyframe_kink_frame="hips")
 
 
 def test_the_path_through_sparse_points_is_linear_between_and_held_outside() -> None:
@@ -275,7 +278,8 @@ def test_assemble_replaces_the_main_model_and_keeps_the_stored_variants(dataset,
 
 REPO = Path(__file__).resolve().parents[1]
 RECIPE_KEYS = ("steps", "batch_size", "lr", "head_lr_mult", "root_loss_weight", "traj_loss", "pose_loss", "warmup",
-               "lr_schedule", "seed", "task", "drift_augment")
+               "lr_schedule", "seed", "task", "drift_augment", "keyframe_kink_loss",
+               "keyframe_kink_frame")
 
 
 @pytest.mark.parametrize("path", sorted((REPO / "configs").rglob("*.yaml")), ids=lambda p: str(p.relative_to(REPO)))

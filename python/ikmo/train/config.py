@@ -15,6 +15,9 @@ import yaml
 
 from ikmo.errors import IkmoError
 
+#: Where the keyframe-kink term (train/control_loss.py) measures the error: root-relative or in the world.
+KINK_FRAMES = ("pelvis", "world")
+
 
 class ConfigError(IkmoError, ValueError):
     """A training config file or flag is wrong."""
@@ -61,6 +64,11 @@ class TrainConfig:
     # paper's feature MSE alone.
     traj_loss: float = 0.0
     pose_loss: float = 0.0
+    # Control task: weight of the keyframe-kink term (m², train/control_loss.py): the predicted
+    # x0's error may not jump at a keyframe against the frames beside it. 0: off. The error is
+    # root-relative ("pelvis") or in the world ("world", the pelvis's own kinks in it).
+    keyframe_kink_loss: float = 0.0
+    keyframe_kink_frame: str = "pelvis"
     # Control task: the feature MSE's weight on the root's velocities and height (dims 0-3, the
     # pelvis path) relative to the other features, the whole normalised to mean 1.
     root_loss_weight: float = 1.0
@@ -108,9 +116,11 @@ class TrainConfig:
             raise ConfigError(f"generated_captions: expected a share in [0, 1], got {self.generated_captions}")
         if not (self.head_lr_mult > 0 and math.isfinite(self.head_lr_mult)):
             raise ConfigError(f"head_lr_mult: expected a factor > 0, got {self.head_lr_mult}")
-        for name in ("traj_loss", "pose_loss", "root_loss_weight"):
+        for name in ("traj_loss", "pose_loss", "keyframe_kink_loss", "root_loss_weight"):
             if not (getattr(self, name) >= 0 and math.isfinite(getattr(self, name))):
                 raise ConfigError(f"{name}: expected a weight >= 0, got {getattr(self, name)}")
+        if self.keyframe_kink_frame not in KINK_FRAMES:
+            raise ConfigError(f"keyframe_kink_frame: expected one of {', '.join(KINK_FRAMES)}, got {self.keyframe_kink_frame!r}")
         if self.bf16 not in (True, False, "auto"):
             raise ConfigError(f"bf16: expected true, false or 'auto', got {self.bf16!r}")
         if self.lr <= 0:

@@ -278,11 +278,11 @@ def train(cfg: TrainConfig, *, progress: bool = True, on_save: Callable[[int, Pa
                 residuals = wrapped(x_t, t, text, mask_d, inputs, text_keep=keep)
                 pred = base(x_t, t, text, mask_d, text_keep=keep, residuals=residuals)
             loss = _masked_mse(pred.float(), x0, mask_d, weights)
-            if cfg.task == "control" and (cfg.traj_loss > 0 or cfg.pose_loss > 0):
+            if cfg.task == "control" and (cfg.traj_loss > 0 or cfg.pose_loss > 0 or cfg.keyframe_kink_loss > 0):
                 features = pred.float() * std_d + mean_d
-                terms = control_position_loss(features, joints.to(device), controls.to(device), mask_d, skel)
-                loss = loss + cfg.traj_loss * terms.traj + cfg.pose_loss * terms.pose
-                for key, value in (("loss_traj", terms.traj), ("loss_pose", terms.pose)):
+                terms = control_position_loss(features, joints.to(device), controls.to(device), mask_d, skel, cfg.keyframe_kink_frame)
+                loss = loss + cfg.traj_loss * terms.traj + cfg.pose_loss * terms.pose + cfg.keyframe_kink_loss * terms.keyframe_kink
+                for key, value in (("loss_traj", terms.traj), ("loss_pose", terms.pose), ("loss_keyframe_kink", terms.keyframe_kink)):
                     extra_log[key] = extra_log.get(key, 0.0) + float(value.detach())
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
