@@ -228,8 +228,13 @@ def test_an_interrupted_run_resumes_from_its_shards(data, model, evaluator, tmp_
 
 def test_kept_shards_are_reused_per_method_by_the_weights_it_reads(data, model, evaluator, tmp_path) -> None:
     """Retraining one variant or editing the model card keeps the other methods' finished shards;
-    a method whose own weights changed is made again."""
+    a method whose own weights changed is made again. The weights are known by their contents:
+    the same bytes written again (a fresh clone, `ikmo train assemble --keep-variants`) keep
+    every shard."""
     import os
+
+    from safetensors import safe_open
+    from safetensors.torch import save_file
 
     copy = tmp_path / "model"
     shutil.copytree(model, copy)
@@ -240,21 +245,33 @@ def test_kept_shards_are_reused_per_method_by_the_weights_it_reads(data, model, 
     def run() -> dict:
         return evaluate(copy, data, methods, proto, evaluator, progress=False, work_dir=work, log=lambda m: None)
 
+    def nudge(path: Path) -> None:
+        """The same file with one weight changed (a retrained checkpoint)."""
+        with safe_open(path, "pt") as f:
+            meta, tensors = f.metadata(), {k: f.get_tensor(k) for k in f.keys()}
+        name = next(k for k, v in tensors.items() if v.is_floating_point())
+        tensors[name] = tensors[name] + 1e-3
+        save_file(tensors, path, metadata=meta)
+
+    def ours(res: dict) -> list:
+        return [r["metrics"] for r in res["rows"] if r["method"].startswith("ours")]
+
     first = run()
     count = {k: len(list(work.glob(f"*/{k}-*.npz"))) for k in ("ours", "single-mechanism")}
     assert first["timing"]["resumed_shards"] == 0 and min(count.values()) >= 1
 
-    def touch(path: Path) -> None:
-        st = path.stat()
-        os.utime(path, (st.st_atime, st.st_mtime + 10))
-
     (copy / "MODEL_CARD.md").write_text("# edited\n")
-    touch(copy / "variants" / "single" / "model.safetensors")
+    main = copy / "model.safetensors"
+    main.write_bytes(main.read_bytes())
+    os.utime(main, (main.stat().st_atime, main.stat().st_mtime + 10))
+    assert run()["timing"]["resumed_shards"] == sum(count.values())  # nothing read changed
+    nudge(copy / "variants" / "single" / "model.safetensors")
     again = run()
     assert again["timing"]["resumed_shards"] == count["ours"]  # single's were made again, ours reused
-    touch(copy / "model.safetensors")  # the main checkpoint (the base every variant runs on)
+    assert ours(again) == ours(first)
+    nudge(main)  # the main checkpoint (the base every variant runs on)
     assert run()["timing"]["resumed_shards"] == 0
-    assert [r["metrics"] for r in again["rows"]] == [r["metrics"] for r in first["rows"]]
+
 
 
 def test_inputs_that_do_not_fit_get_clear_errors(data, model, evaluator, tmp_path) -> None:
@@ -273,7 +290,7 @@ def test_inputs_that_do_not_fit_get_clear_errors(data, model, evaluator, tmp_pat
     with pytest.raises(CheckpointError, match=r"263-dim features \(humanml3d\), but .*Mean\.npy says the data has 251-dim"):
         evaluate(model, kit, select_methods(["none"], False), proto, evaluator, progress=False)
     base = model.parent.parent / "base" / "final"
-    with pytest.raises(CheckpointError, match="without a Motion ControlNet"):
+    with pytest.raises(CheckpointError, match=r"without a Motion ControlNet; ours need one .*--ablation no-controlnet"):
         evaluate(base, data, select_methods(["none"], False), proto, evaluator, progress=False)
     with pytest.raises(CheckpointError, match="no checkpoint there"):
         evaluate(tmp_path / "nothing", data, select_methods(["none"], False), proto, evaluator, progress=False)
@@ -356,3 +373,17 @@ def test_a_killed_full_run_resumes_to_the_numbers_of_an_uninterrupted_one(data, 
     assert a["timing"]["resumed_shards"] >= 1 and b["timing"]["resumed_shards"] == 0
     assert a["protocol"]["name"] == "full" and a["protocol"]["levels"] == ["1", "2", "5", "25%", "100%", "every10"]
     assert [r["metrics"] for r in a["rows"]] == [r["metrics"] for r in b["rows"]]
+
+
+def test_a_base_alone_gives_the_no_controlnet_row_of_the_checkpoint_built_on_it(data, model, evaluator) -> None:
+    """A base checkpoint (no ControlNet) evaluates the rows that do not use one, with the numbers
+    the control checkpoint trained on that base gives for them: a new base can be compared
+    before a ControlNet is trained on it."""
+    base = model.parent.parent / "base" / "final"
+    proto = EvalProtocol(name="t", motions=3, levels=("1",), seeds=1, steps=2, guidance=FAST, mm_motions=0, mm_level="1")
+    methods = select_methods(["no-controlnet"], False)
+    alone = evaluate(base, data, methods, proto, evaluator, progress=False, log=lambda m: None)
+    built = evaluate(model, data, methods, proto, evaluator, progress=False, log=lambda m: None)
+    rows = {r["method"]: r["metrics"] for r in alone["rows"]}
+    assert "no-controlnet" in rows and not alone["skipped"]
+    assert rows == {r["method"]: r["metrics"] for r in built["rows"]}

@@ -94,3 +94,20 @@ def test_the_folder_writer_the_dataset_and_the_caption_draw(tmp_path) -> None:
     assert drawn & own and drawn & generated
     plain = {c for s in range(20) for c in StepBatches(ds, 2, 0, Sharding(), 0, 20)[s]["caption"]}
     assert plain <= own  # the default draws the clips' own captions, as before
+
+
+def test_a_share_of_generated_captions_without_any_on_disk_is_an_error(tmp_path) -> None:
+    """A run asked to draw captions written from the motion must not silently train on the
+    clips' own captions alone because `ikmo data captions` was never run on its data."""
+    import pytest
+
+    from ikmo.train import train
+    from ikmo.train.config import ConfigError, load_train_config
+    from tests.model_fixtures import make_dataset
+
+    root = make_dataset(tmp_path / "ds", n=8, frames=48)
+    cfg = load_train_config(None, task="base", data=str(root), out=str(tmp_path / "run"), preset="tiny", steps=2,
+                            batch_size=2, num_workers=0, generated_captions=0.5)
+    with pytest.raises(ConfigError, match=r"generated_captions: a share of 0.5 .* has no texts_generated/ .*ikmo data captions"):
+        train(cfg, progress=False)
+    assert not (tmp_path / "run" / "model.safetensors").exists()

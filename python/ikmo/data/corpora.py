@@ -12,7 +12,6 @@ built at run time, never shipped.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
@@ -27,6 +26,7 @@ from ikmo.data.sources import BandaiLabels, OpenManifest
 from ikmo.errors import DataError, MissingResourceError
 from ikmo.paths import cache_dir, shared_dir
 from ikmo.utils.atomic import write_text_atomic
+from ikmo.utils.digest import file_sha256
 
 CORPORA = ("open", "bandai2")
 _ARCHIVES = {"open": "open-mocap.tar.xz", "bandai2": "bandai2-bvh.tar.xz"}
@@ -62,14 +62,6 @@ def default_source() -> Path:
     return shared / "data"
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def _expected_sha(folder: Path, archive: str) -> str | None:
     sums = folder / "SHA256SUMS"
     if not sums.is_file():
@@ -97,7 +89,7 @@ def unpack(source: Path, name: str, dest_root: Path, progress: bool = True) -> P
         pass
     want = _expected_sha(folder, archive.name)
     if want is not None:
-        got = _sha256(archive)
+        got = file_sha256(archive)
         if got != want:
             raise DataError(f"{archive}: SHA-256 {got} does not match {folder / 'SHA256SUMS'} ({want}); the archive is damaged")
     dest_root.mkdir(parents=True, exist_ok=True)

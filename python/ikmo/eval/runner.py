@@ -40,6 +40,7 @@ from ikmo.eval.selection import ItemInfo, item_infos, stratified_items
 from ikmo.eval.shards import ShardStore, identity
 from ikmo.paths import cache_dir
 from ikmo.utils.atomic import atomic_path
+from ikmo.utils.digest import file_sha256
 
 MEAN_LEVEL = "mean"
 #: Rows that are not a method: the real motions and the linear interpolation of their controls.
@@ -105,10 +106,6 @@ class Pipelines:
         self.path = path
         self.device = device
         self.main = Checkpoint.load(path)
-        if self.main.controlnet is None:
-            raise CheckpointError(
-                f"{path}: a base model without a Motion ControlNet; evaluation needs a control checkpoint (ikmo train control)"
-            )
         self.variants = Checkpoint.variants(path)
         self._pipes: dict[str | None, Any] = {}
 
@@ -571,6 +568,12 @@ def evaluate(
         notes.append("our evaluator (trained on this dataset, our text encoder instead of GloVe): numbers are comparable "
                      "between the rows of this run, not with published HumanML3D numbers")
 
+    needing = [m.key for m in methods if m.use_controlnet]
+    if pipes.main.controlnet is None and needing:
+        # A base alone runs the rows without a ControlNet (text + Motion Optimization): how a new
+        # base compares before a ControlNet is trained on it.
+        raise CheckpointError(f"{model_path}: a base model without a Motion ControlNet; {', '.join(needing)} need one "
+                              "(ikmo train control), or evaluate the base alone with --ablation no-controlnet")
     runnable, skipped = [], []
     for m in methods:
         why = pipes.missing(m)
@@ -731,14 +734,16 @@ def evaluate(
     }
 
 
-def _weights_stamp(path: Path, variant: str | None = None) -> list[tuple[str, int, int]]:
-    """Names, sizes and modification times of the files a method's weights come from (a
-    retrained model is new): the checkpoint's own files but its Markdown, and for a variant that
-    variant's folder; the other variants and the model card are not part of it."""
+def _weights_stamp(path: Path, variant: str | None = None) -> list[tuple[str, str]]:
+    """Names and content hashes of the files a method's weights come from (a retrained model is
+    new): the checkpoint's own files but its Markdown, and for a variant that variant's folder;
+    the other variants and the model card are not part of it. Contents, not modification times:
+    a fresh clone, or `ikmo train assemble --keep-variants` writing the same bytes again, keeps
+    the shards."""
     files = [p for p in path.iterdir() if p.is_file() and p.suffix != ".md"]
     if variant is not None:
         files += [p for p in (path / "variants" / variant).rglob("*") if p.is_file()]
-    return sorted((str(p.relative_to(path)), p.stat().st_size, int(p.stat().st_mtime)) for p in files)
+    return sorted((str(p.relative_to(path)), file_sha256(p)) for p in files)
 
 
 def _sanity(agg: Aggregator, real: RowData, shuffled_text: list[np.ndarray], protocol: EvalProtocol) -> dict[str, Any]:

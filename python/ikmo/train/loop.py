@@ -23,6 +23,7 @@ from tqdm.auto import tqdm
 
 from ikmo import kinematics
 from ikmo.control import encoder_inputs, sample_training_controls
+from ikmo.data import layout
 from ikmo.data.dataset import MotionDataset
 from ikmo.diffusion import NoiseSchedule
 from ikmo.errors import CheckpointError, NonFiniteError
@@ -151,6 +152,11 @@ def train(cfg: TrainConfig, *, progress: bool = True, on_save: Callable[[int, Pa
 
     packed = Path(cfg.data).is_file()  # an `ikmo data pack` file: captions come embedded
     ds = MotionDataset.from_pack(cfg.data) if packed else MotionDataset(cfg.data, "train", warn=main)
+    if cfg.generated_captions > 0 and not any(ds.generated_captions(i) for i in range(len(ds))):
+        where = ("is a pack, which holds the clips' own captions only" if packed else
+                 f"has no {layout.GENERATED_TEXT_DIR}/ for its training clips (run `ikmo data captions` on it)")
+        raise ConfigError(f"generated_captions: a share of {cfg.generated_captions} should be captions written from the motion, "
+                          f"but {cfg.data} {where}")
     encoder = None if packed else load_text_encoder("minilm")
     if ds.text_embeddings is not None:
         table, text_name = ds.text_embeddings, ds.text_encoder
