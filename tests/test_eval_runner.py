@@ -234,7 +234,7 @@ def test_kept_shards_are_reused_per_method_by_the_weights_it_reads(data, model, 
     import os
 
     from safetensors import safe_open
-    from safetensors.torch import save_file
+    from safetensors.torch import load_file, save_file
 
     copy = tmp_path / "model"
     shutil.copytree(model, copy)
@@ -248,7 +248,8 @@ def test_kept_shards_are_reused_per_method_by_the_weights_it_reads(data, model, 
     def nudge(path: Path) -> None:
         """The same file with one weight changed (a retrained checkpoint)."""
         with safe_open(path, "pt") as f:
-            meta, tensors = f.metadata(), {k: f.get_tensor(k) for k in f.keys()}
+            meta = f.metadata()
+        tensors = load_file(path)
         name = next(k for k, v in tensors.items() if v.is_floating_point())
         tensors[name] = tensors[name] + 1e-3
         save_file(tensors, path, metadata=meta)
