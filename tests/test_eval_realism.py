@@ -147,6 +147,35 @@ def test_real_motion_shifted_off_the_floor(shared: Path) -> None:
     assert (flo.floating, flo.penetration) == (pytest.approx(0.05, abs=1e-6), 0.0)
 
 
+@pytest.mark.parametrize("skeleton", [HUMANML3D, KIT], ids=["humanml3d", "kit"])
+def test_feet_below_floor_counts_every_phase(skeleton: Skeleton) -> None:
+    """The sliding frames (10–14) are fast, so foot contact does not judge them; a toe through
+    the floor there is counted all the same."""
+    metres, _ = stepping_motion(skeleton)
+    unit = skeleton.units_per_metre
+    assert realism.feet_below_floor(metres * unit, skeleton) == 0.0
+    toe = skeleton.feet_left[-1]
+    dipped = metres.copy()
+    dipped[10:14, toe, 1] = -0.03  # four of 40 frames, 3 cm down
+    assert realism.foot_contact_height(dipped * unit, skeleton).penetration == 0.0  # planted frames only
+    dipped[20, toe, 1] = -0.005  # under the 1 cm a viewer cannot see
+    assert realism.feet_below_floor(dipped * unit, skeleton) == pytest.approx(4 / 40)
+    assert realism.feet_below_floor(dipped * unit, skeleton, depth=0.0) == pytest.approx(5 / 40)
+    both = np.stack([dipped, metres]) * unit
+    assert realism.feet_below_floor(both, skeleton, lengths=[12, 40]) == pytest.approx(2 / 52)  # pooled, padding ignored
+    with pytest.raises(ShapeError, match="depth"):
+        realism.feet_below_floor(metres, skeleton, depth=-0.01)
+
+
+def test_real_motion_has_no_feet_below_floor(shared: Path) -> None:
+    path = shared / REAL_MOTION
+    if not path.is_file():
+        pytest.skip(f"needs {path}")
+    grounded = feet_on_floor(np.load(path), HUMANML3D)
+    assert realism.feet_below_floor(grounded, HUMANML3D) == 0.0
+    assert realism.feet_below_floor(grounded - np.array([0, 0.02, 0]), HUMANML3D) > 0.3  # sunk 2 cm: planted frames through
+
+
 # --- jerk ---------------------------------------------------------------------------------------
 
 

@@ -110,7 +110,7 @@ def test_cli_eval_writes_every_file_and_the_paper_tables(data, model, evaluator_
     ours = next(r for r in res["rows"] if r["method"] == "ours" and r["level"] == "mean")["metrics"]
     assert len(ours["traj_err_50"]["values"]) == 2 and ours["traj_err_50"]["ci95"] is not None
     assert ours["multimodality"]["mean"] > 0
-    for k in ("kid", "jerk", "foot_penetration", "foot_float", "bone_cv", "keyframe_jerk", "inbetween_error_local"):
+    for k in ("kid", "jerk", "foot_penetration", "foot_float", "feet_below_floor", "bone_cv", "keyframe_jerk", "inbetween_error_local"):
         assert ours[k]["mean"] is not None, k
     real = next(r for r in res["rows"] if r["method"] == "real" and r["level"] == "mean")["metrics"]
     assert real["avg_err"]["mean"] == pytest.approx(0, abs=1e-6) and real["pose_dist"]["mean"] == pytest.approx(0, abs=1e-6)
@@ -272,6 +272,12 @@ def test_kept_shards_are_reused_per_method_by_the_weights_it_reads(data, model, 
     assert ours(again) == ours(first)
     nudge(main)  # the main checkpoint (the base every variant runs on)
     assert run()["timing"]["resumed_shards"] == 0
+    # A shard made before a metric was added lacks it: that shard is measured again, the rest kept.
+    stale = sorted(work.glob("*/ours-*.npz"))[0]
+    with np.load(stale) as z:
+        kept = {k: z[k] for k in z.files if not k.endswith(".m.feet_below_floor")}
+    np.savez(stale, **kept)
+    assert run()["timing"]["resumed_shards"] == sum(count.values()) - 1
 
 
 
@@ -343,6 +349,21 @@ def test_margins_come_from_real_halves_and_seed_spread(data, model, evaluator_di
     assert doc["metrics"]["avg_err"]["from"] == "seeds"  # a control error has no real-vs-real value
     assert doc["real_vs_real"]["fid"]["mean"] > 0 and np.isfinite(doc["real_vs_real"]["kid"]["mean"])
     assert doc["metrics"]["bone_cv"]["real_vs_real"]["p95_abs_difference"] < 1e-5  # real skeletons are rigid
+    assert doc["metrics"]["feet_below_floor"]["real_vs_real"]["p95_abs_difference"] == 0.0  # real feet are on the floor
+
+    # A metric added later: --only measures it and keeps every other margin as it was.
+    doc["metrics"]["jerk"]["margin"] = 123.0
+    del doc["metrics"]["feet_below_floor"]
+    target.write_text(json.dumps(doc))
+    added = CliRunner().invoke(app, ["eval", "margins", "--data", str(data), "--evaluator", str(evaluator_dir), "--results", str(out),
+                                     "--splits", "6", "--out", str(target), "--only", "feet_below_floor", "--quiet"])
+    assert added.exit_code == 0, added.output
+    again = json.loads(target.read_text())
+    assert again["metrics"]["jerk"]["margin"] == 123.0 and again["created"] == doc["created"]
+    assert again["metrics"]["feet_below_floor"]["added"] and "real_vs_real" in again["metrics"]["feet_below_floor"]
+    wrong = CliRunner().invoke(app, ["eval", "margins", "--data", str(data), "--evaluator", str(evaluator_dir), "--splits", "6",
+                                     "--out", str(target), "--only", "no_such_metric", "--quiet"])
+    assert wrong.exit_code == 2 and "no_such_metric" in wrong.output
 
 
 def test_a_killed_full_run_resumes_to_the_numbers_of_an_uninterrupted_one(data, model, evaluator_dir, tmp_path) -> None:

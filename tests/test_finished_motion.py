@@ -70,6 +70,9 @@ def assert_finished(m: MotionFile) -> None:
     child = np.arange(len(parents))[parents >= 0]
     bones = np.linalg.norm(m.joints[:, child] - m.joints[:, parents[child]], axis=-1)
     assert ((bones.max(0) - bones.min(0)) / bones.mean(0)).max() < 0.01
+    feet = list(HUMANML3D.feet_left) + list(HUMANML3D.feet_right)
+    free = ~np.asarray(m.pose_mask, bool)  # a keyframe's own frame is the user's pose
+    assert m.joints[free][:, feet, 1].min() > -1e-3, m.joints[free][:, feet, 1].min()  # no foot through the floor
 
 
 @pytest.fixture(scope="module")

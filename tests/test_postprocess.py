@@ -1,5 +1,6 @@
 """Foot clean-up: planted feet stop sliding, bones keep their lengths, the pelvis never moves;
-the legs' smoothing after it lowers their jerk and keeps all of that."""
+the legs' smoothing after it lowers their jerk and keeps all of that; no foot is left under
+the floor, on any frame but a fixed one."""
 
 from __future__ import annotations
 
@@ -10,7 +11,16 @@ import numpy as np
 import pytest
 
 from ikmo import kinematics
-from ikmo.postprocess import LEGS, contact_segments, fix_foot_skating, smooth_legs, two_bone_ik
+from ikmo.eval.realism import feet_below_floor
+from ikmo.postprocess import (
+    LEGS,
+    contact_segments,
+    fix_foot_skating,
+    floor_lift,
+    keep_feet_above_floor,
+    smooth_legs,
+    two_bone_ik,
+)
 from tests.kin_fixtures import random_motion
 
 #: (parent, child) of every leg bone: hip-knee, knee-ankle, ankle-toe.
@@ -119,3 +129,86 @@ def test_the_clean_up_smooths_only_when_asked_and_rejects_bad_strengths(jittery_
             fix_foot_skating(noisy, smoothing=bad)
         with pytest.raises(ValueError, match="knee smoothing"):
             fix_foot_skating(noisy, smoothing=1.0, knee_smoothing=bad)
+
+
+FOOT_JOINTS = [j for leg in LEGS.values() for j in leg[2:]]  # ankles and toes
+
+
+def _lowered_foot(joints: np.ndarray, side: str, frames: np.ndarray, drop: np.ndarray) -> np.ndarray:
+    """``joints`` with one foot pushed ``drop`` metres down on ``frames`` by its own leg (two-bone
+    IK from the hip, the foot's offset kept), as the sampler's toe-off sweeps it."""
+    out = joints.copy()
+    hip, knee, ankle, toe = LEGS[side]
+    target = out[frames, ankle].copy()
+    target[:, 1] -= drop
+    foot = out[frames, toe] - out[frames, ankle]
+    out[frames, knee], out[frames, ankle] = two_bone_ik(out[frames, hip], out[frames, knee], out[frames, ankle], target)
+    out[frames, toe] = out[frames, ankle] + foot
+    return out
+
+
+def _assert_legs_only_lifted(out: np.ndarray, before: np.ndarray) -> None:
+    """The pelvis and everything above the legs stay; bones keep their lengths; the feet move
+    straight up (a planted foot does not slide)."""
+    moved = [j for leg in LEGS.values() for j in leg[1:]]
+    still = [j for j in range(22) if j not in moved]
+    np.testing.assert_array_equal(out[:, still], before[:, still])
+    for a, b in LEG_BONES:
+        np.testing.assert_allclose(np.linalg.norm(out[:, a] - out[:, b], axis=-1), np.linalg.norm(before[:, a] - before[:, b], axis=-1), atol=1e-5)
+    np.testing.assert_allclose(out[:, FOOT_JOINTS][..., [0, 2]], before[:, FOOT_JOINTS][..., [0, 2]], atol=1e-5)
+    assert (out[:, FOOT_JOINTS, 1] >= before[:, FOOT_JOINTS, 1] - 1e-6).all()
+
+
+def test_floor_lift_covers_every_depth_and_fades_smoothly() -> None:
+    depth = np.zeros(60)
+    depth[20:23] = [0.01, 0.04, 0.02]
+    depth[40:50] = 0.015
+    lift = floor_lift(depth, sigma=3.0)
+    assert (lift >= depth - 1e-12).all()
+    np.testing.assert_allclose(lift[40:50], 0.015)  # a run of sunk frames: one plateau
+    assert lift[:5].max() < 1e-6 and lift[-3:].max() < 1e-3  # fades out, far frames untouched
+    assert np.abs(np.diff(lift, n=2)).max() < 0.01  # no pop: curvature of a 3-frame Gaussian
+
+
+def test_a_toe_swept_through_the_floor_is_lifted_out(jittery_walk) -> None:
+    real, _ = jittery_walk
+    _, _, _, toe = LEGS["left"]
+    swing = np.flatnonzero(real[:, toe, 1] > 0.06)
+    frames = swing[len(swing) // 2 - 2 : len(swing) // 2 + 3]  # five swing frames
+    drop = real[frames, toe, 1] + np.array([0.01, 0.03, 0.045, 0.03, 0.01])  # down to 4.5 cm under the floor
+    dipped = _lowered_foot(real, "left", frames, drop)
+    assert dipped[:, FOOT_JOINTS, 1].min() < -0.04 and feet_below_floor(dipped, "humanml3d") > 0
+    out = keep_feet_above_floor(dipped)
+    assert out[:, FOOT_JOINTS, 1].min() >= -1e-6
+    assert feet_below_floor(out, "humanml3d") == 0.0
+    _assert_legs_only_lifted(out, dipped)
+    far = np.abs(np.arange(len(real))[:, None] - frames[None]).min(axis=1) > 12  # beyond 4σ
+    np.testing.assert_allclose(out[far], dipped[far], atol=1e-5)  # the lift's Gaussian tail: micrometres
+    np.testing.assert_array_equal(out[:, list(LEGS["right"])], dipped[:, list(LEGS["right"])])  # the other leg was above
+
+
+def test_a_sunk_body_bends_its_knees_and_fixed_frames_stay(jittery_walk) -> None:
+    """A pelvis pinned 2 cm lower than the body stands puts both planted feet in the floor:
+    every frame but the fixed ones comes out, the fixed ones exactly as they were."""
+    real, _ = jittery_walk
+    sunk = real - np.array([0.0, 0.02, 0.0], np.float32)
+    fixed = np.zeros(len(real), bool)
+    fixed[[30, 80]] = True
+    out = keep_feet_above_floor(sunk, fixed=fixed)
+    np.testing.assert_array_equal(out[fixed], sunk[fixed])
+    assert out[~fixed][:, FOOT_JOINTS, 1].min() >= -1e-6
+    _assert_legs_only_lifted(out, sunk)
+    for hip, _, ankle, toe in LEGS.values():  # a lifted foot's hip-to-ankle distance is shorter: the knee bent
+        lifted = ~fixed & (sunk[:, [ankle, toe], 1].min(axis=1) < 0)
+        before = np.linalg.norm(sunk[lifted, ankle] - sunk[lifted, hip], axis=-1)
+        after = np.linalg.norm(out[lifted, ankle] - out[lifted, hip], axis=-1)
+        assert (after < before).all()
+
+
+def test_the_clean_up_ends_above_the_floor_unless_told_not_to(jittery_walk) -> None:
+    _, noisy = jittery_walk
+    sunk = noisy - np.array([0.0, 0.03, 0.0], np.float32)
+    assert fix_foot_skating(sunk, smoothing=3.0, knee_smoothing=1.0)[:, FOOT_JOINTS, 1].min() >= -1e-6
+    left = fix_foot_skating(sunk, floor=None)
+    assert left[:, FOOT_JOINTS, 1].min() < -0.01
+    np.testing.assert_allclose(fix_foot_skating(sunk, floor=-1.0), left)  # a floor nothing is under: no change

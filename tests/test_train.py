@@ -191,6 +191,32 @@ def test_config_files_and_bad_options(tmp_path) -> None:
         load_train_config(None, task="finetune")
 
 
+def test_a_config_extends_another_and_says_only_what_changes(tmp_path) -> None:
+    (tmp_path / "recipes").mkdir()
+    parent = tmp_path / "recipes" / "parent.yaml"
+    parent.write_text("task: control\nbase: x\nsteps: 100\nlr: 0.0002\ncontrol: {mode: dual, pose_rotation_deg: 15.0}\n")
+    child = tmp_path / "child.yaml"
+    child.write_text("extends: recipes/parent.yaml\nseed: 3\ncontrol: {pose_rotation_deg: 0.0}\n")  # relative to the file
+    grandchild = tmp_path / "grandchild.toml"
+    grandchild.write_text('extends = "child.yaml"\nsteps = 7\n')
+    cfg = load_train_config(grandchild)
+    assert (cfg.task, cfg.steps, cfg.lr, cfg.seed) == ("control", 7, 2e-4, 3)
+    assert cfg.control == {"mode": "dual", "pose_rotation_deg": 0.0}  # a mapping is merged key by key
+    assert load_train_config(child, seed=5).seed == 5  # flags still win
+    child.write_text("extends: child.yaml\n")
+    with pytest.raises(ConfigError, match="makes a cycle: child.yaml -> child.yaml"):
+        load_train_config(child)
+    child.write_text("extends: [recipes/parent.yaml]\n")
+    with pytest.raises(ConfigError, match="extends: expected the path of another config file"):
+        load_train_config(child)
+    child.write_text("extends: recipes/missing.yaml\n")
+    with pytest.raises(ConfigError, match="missing.yaml: no such config file"):
+        load_train_config(child)
+    child.write_text("extends: recipes/parent.yaml\nlrr: 1\n")
+    with pytest.raises(ConfigError, match=r"child.yaml: unknown option\(s\) \['lrr'\]"):
+        load_train_config(child)
+
+
 @pytest.mark.slow
 def test_ddp_with_two_cpu_processes(dataset, tmp_path) -> None:
     out = tmp_path / "ddp"

@@ -1,28 +1,7 @@
 # Model issue, how far one training run is from another: the shipped recipe
 # (control_gate_drift_kink_pelvis_cpu.yaml = configs/default/control_dual.yaml) with seed 1, the
 # one change (the ControlNet's initial weights, the batches, the noise and the augmentations are
-# drawn anew). About 55 min on one core; resume with the same command.
-task: control
-data: ${IKMO_CACHE}/data/open+bandai2
-base: python/ikmo/assets/default
+# drawn anew; `--seed 2 --out ...` gives the next). About 55 min on one core; resume with the same command.
+extends: control_gate_drift_kink_pelvis_cpu.yaml
 out: ${HOME}/ikmo-runs/control_gate_drift_kink_pelvis_seed1_cpu
-control: {mode: dual, pose_rotation_deg: 15.0, encoder_init: default, feature_hint: true, output_gate: true, hint_path: spline, root_gate: between}
-steps: 20000
-stop_at: 3452
-batch_size: 16
-lr: 0.0002
-head_lr_mult: 10.0
-root_loss_weight: 5.0
-traj_loss: 1.0
-keyframe_kink_loss: 50.0
-keyframe_kink_frame: pelvis
-drift_augment: 0.5
-warmup: 200
-lr_schedule: cosine
-bf16: false
-num_workers: 0
-threads: 1
-save_every: 250
-log_every: 250
-diagnostics: true
 seed: 1

@@ -27,7 +27,9 @@ and whose planted feet may slide. Finishing makes one motion that every output a
    pinned by two-bone IK, which keeps bone lengths; the pelvis, keyframe frames and frames
    with a path target on a leg do not move. With the jitter removal on, the legs are then
    smoothed (:func:`ikmo.postprocess.smooth_legs`: the feet at :data:`LEG_SMOOTHING` times λ, the
-   knees at λ), planted feet kept where they were pinned.
+   knees at λ), planted feet kept where they were pinned. Last, a foot under the floor (a toe
+   swept through it at toe-off, feet sunk by a pelvis pinned low) is lifted out by bending its
+   knee (:func:`ikmo.postprocess.keep_feet_above_floor`), the same frames held.
 7. **Features from the final joints** (:func:`features_for_joints`): the sampler's heading;
    the root velocities and height, root-relative positions and local velocities recomputed
    from the final joints in that heading; rotations and contacts from HumanML3D's

@@ -10,6 +10,10 @@ Then (``smoothing`` > 0, :func:`smooth_legs`) the legs are smoothed over time: t
 the sampler's jitter in the feet's height and in the foot's own angle, and its linear blends and
 the knee solve add more (on the validation split the finished motions' feet had 4x the real
 motions' jerk and the knees 3x, the rest of the body under 1x).
+
+Last (:func:`keep_feet_above_floor`), no foot joint is left under the floor: the sampler's toe
+sweeps a few centimetres through it at toe-off, and a pelvis pinned lower than the body stands
+sinks the planted feet; the leg is bent up instead, the pelvis kept.
 """
 
 from __future__ import annotations
@@ -26,6 +30,10 @@ CONTACT_COLUMNS = {"left": (0, 1), "right": (2, 3)}  # ankle, toe columns of the
 #: Share of a leg's full length (thigh + shin) the clean-up may stretch it to: a straight leg
 #: has no knee direction to solve.
 REACH_SHARE = 0.999
+#: Width (frames, Gaussian σ) over which :func:`keep_feet_above_floor` fades a foot's lift in
+#: and out around the frames under the floor: 0.15 s, so a lift of a few centimetres at
+#: toe-off is a slightly higher swing, not a pop.
+FLOOR_SIGMA_FRAMES = 3.0
 #: Data weight of a low foot's horizontal position in :func:`smooth_legs` (a free entry has
 #: 1): the swing is smoothed, a foot on the ground stays where the pinning put it. Picked on
 #: the validation split (24 motions): at 1 the skating ratio rose from 0.124 to 0.144, at 300
@@ -180,6 +188,48 @@ def smooth_legs(
     return out.astype(np.float32)
 
 
+def floor_lift(depth: np.ndarray, sigma: float = FLOOR_SIGMA_FRAMES) -> np.ndarray:
+    """``[T]`` a smooth lift at least ``depth [T]`` (≥ 0) on every frame: the upper envelope of
+    one Gaussian bump per frame, as high as that frame's depth (so a run of sunk frames gets
+    its deepest frame's lift on a plateau, and the lift fades over about 3σ on either side)."""
+    depth = np.maximum(np.asarray(depth, np.float64), 0.0)
+    lift = np.zeros_like(depth)
+    t = np.arange(len(depth))
+    for s in np.flatnonzero(depth > 0):
+        lift = np.maximum(lift, depth[s] * np.exp(-((t - s) ** 2) / (2 * sigma**2)))
+    return lift
+
+
+def keep_feet_above_floor(
+    joints: np.ndarray, *, fixed: np.ndarray | None = None, floor: float = 0.0, blend: int = 3, sigma: float = FLOOR_SIGMA_FRAMES
+) -> np.ndarray:
+    """``[T, 22, 3]`` the motion with no ankle or toe under the floor ``y = floor``: per leg, the
+    depth of its lower foot joint below the floor becomes a smooth lift (:func:`floor_lift`),
+    and the foot is raised by it, the ankle by two-bone IK from the hip (the knee bends, the
+    bone lengths and the pelvis stay) and the toe with the foot's own offset, so the foot keeps
+    its angle and a planted foot does not slide. The ``fixed [T]`` frames (keyframes, leg
+    path targets) are left exactly as they are: a keyframe's pose is the user's, floor and
+    all. Within ``blend`` frames of one (:func:`held_weights`) the smooth lift fades out and
+    a foot is lifted only as far as it is under the floor."""
+    out = np.array(joints, np.float64, copy=True)
+    frames = out.shape[0]
+    hold = held_weights(frames, fixed, blend)
+    for hip, knee, ankle, toe in LEGS.values():
+        depth = floor - np.minimum(out[:, ankle, 1], out[:, toe, 1])
+        if not np.any(depth > 0):
+            continue
+        # Near a fixed frame the smooth lift fades out; the frame's own depth is still lifted, so
+        # only the fixed frames themselves can stay under the floor.
+        lift = np.where(hold > 0, np.maximum(floor_lift(depth, sigma) * hold, depth), 0.0)
+        t = np.flatnonzero(lift > 0)
+        foot = out[t, toe] - out[t, ankle]
+        target = out[t, ankle].copy()
+        target[:, 1] += lift[t]
+        new_knee, new_ankle = two_bone_ik(out[t, hip], out[t, knee], out[t, ankle], target)
+        out[t, knee], out[t, ankle], out[t, toe] = new_knee, new_ankle, new_ankle + foot
+    return out.astype(np.float32)
+
+
 def fix_foot_skating(
     joints: np.ndarray,
     contacts: np.ndarray | None = None,
@@ -191,6 +241,7 @@ def fix_foot_skating(
     fixed: np.ndarray | None = None,
     smoothing: float = 0.0,
     knee_smoothing: float = 0.0,
+    floor: float | None = 0.0,
 ) -> np.ndarray:
     """Joints ``[T, 22, 3]`` with planted feet held still. ``contacts [T, 4]`` are the predicted
     contact labels (left ankle, left toe, right ankle, right toe; > 0.5 = contact); a foot also
@@ -205,7 +256,8 @@ def fix_foot_skating(
     is not pulled away from a keyframe's pose and snapped back.
 
     ``smoothing`` and ``knee_smoothing`` > 0: the legs are then smoothed with these strengths
-    (:func:`smooth_legs`; the ``fixed`` frames held)."""
+    (:func:`smooth_legs`; the ``fixed`` frames held). Last, every foot is lifted out of the
+    floor (:func:`keep_feet_above_floor`; ``floor``: its height, None leaves the feet as they are)."""
     skel = resolve(skeleton)
     if skel.name != "humanml3d":
         raise ValueError("foot clean-up supports the HumanML3D skeleton")
@@ -239,8 +291,10 @@ def fix_foot_skating(
             out[t, ankle] = new_ankle
             out[t, toe] = new_ankle + foot
     if check_strength(smoothing, "foot smoothing") > 0:
-        return smooth_legs(out, smoothing, check_strength(knee_smoothing, "knee smoothing"), held=hold == 0, height=height)
-    return out.astype(np.float32)
+        out = smooth_legs(out, smoothing, check_strength(knee_smoothing, "knee smoothing"), held=hold == 0, height=height)
+    if floor is not None:
+        out = keep_feet_above_floor(out, fixed=fixed, floor=floor, blend=blend)
+    return np.asarray(out, np.float32)
 
 
-__all__ = ["LOW_FOOT_WEIGHT", "REACH_SHARE", "contact_segments", "fix_foot_skating", "held_weights", "planted_frames", "smooth_legs", "two_bone_ik"]
+__all__ = ["FLOOR_SIGMA_FRAMES", "LOW_FOOT_WEIGHT", "REACH_SHARE", "contact_segments", "fix_foot_skating", "floor_lift", "held_weights", "keep_feet_above_floor", "planted_frames", "smooth_legs", "two_bone_ik"]

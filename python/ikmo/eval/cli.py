@@ -145,10 +145,14 @@ def margins_cmd(
     evaluator: Path | None = typer.Option(None, "--evaluator", help="Evaluator folder (default: found by dataset)."),
     splits: int = typer.Option(200, "--splits", help="Random take-disjoint cuts of the test split."),
     out: Path | None = typer.Option(None, "--out", "-o", help="Where to write (default: the committed python/ikmo/eval/margins.json)."),
+    only: list[str] = typer.Option([], "--only", help="Measure these metrics and merge them into the existing file (--out), keeping every other margin; repeatable."),
     quiet: bool = typer.Option(False, "--quiet"),
 ) -> None:
     """Measure the default protocol's noise floor (real vs real halves, seed-to-seed spread) and
-    write the margins file that the report judges differences against."""
+    write the margins file that the report judges differences against. With --only, a metric
+    added since the file was made gets its margin and the others stay as they are."""
+    import json
+
     from rich.console import Console
 
     from ikmo.errors import IkmoError
@@ -170,7 +174,12 @@ def margins_cmd(
             raise ValueError(f"{results_dir}: that run used evaluator {res['evaluator']['identity']}, this is {ev.identity}")
         emb, _ = reference_embeddings(ev, folder, dataset_fingerprint(folder), proto.seed + 7777, not quiet)
         doc = mg.build(ev, folder, proto, splits, res, stats.Reference(emb), progress=not quiet)
-        path = mg.write(doc, out or mg.MARGINS_FILE)
+        target = out or mg.MARGINS_FILE
+        if only:
+            if not target.is_file():
+                raise ValueError(f"--only: {target} does not exist; measure every metric first (without --only)")
+            doc = mg.merged(json.loads(target.read_text(encoding="utf-8")), doc, only)
+        path = mg.write(doc, target)
         if res is not None and results_dir is not None:  # the run's report now uses these margins
             from ikmo.eval.report import rejudge, write_results
 

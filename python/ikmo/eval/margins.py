@@ -38,7 +38,7 @@ from ikmo.utils.atomic import write_text_atomic
 
 MARGINS_FILE = Path(__file__).with_name("margins.json")
 #: Real-motion metrics measured on both halves (per motion, then averaged).
-REAL_KEYS = ("jerk", "foot_penetration", "foot_float", "bone_cv", "skating_ratio")
+REAL_KEYS = ("jerk", "foot_penetration", "foot_float", "feet_below_floor", "bone_cv", "skating_ratio")
 SET_KEYS = ("fid", "kid", "diversity", "r_precision_top1", "r_precision_top3", "matching_score")
 
 
@@ -144,6 +144,24 @@ def build(ev: Evaluator, data: Path, protocol: EvalProtocol, splits: int, result
         "seed_spread_from": None if results is None else results.get("_path"),
         "metrics": metrics,
     }
+
+
+def merged(existing: dict[str, Any], doc: dict[str, Any], only: list[str]) -> dict[str, Any]:
+    """``existing`` with the ``only`` metrics' entries taken from a new measurement ``doc`` and
+    everything else kept as it was: a metric added to the protocol gets its margin without the
+    others' changing (each new entry says when and from which run it was measured)."""
+    for key in ("evaluator", "data", "protocol"):
+        if existing.get(key) != doc.get(key):
+            raise ValueError(f"margins: the existing file was made with {key} {existing.get(key)!r}, this measurement "
+                             f"with {doc.get(key)!r}; measure every metric again (without --only)")
+    unknown = sorted(set(only) - set(doc["metrics"]))
+    if unknown:
+        raise ValueError(f"--only: no margin measured for {unknown} (measured: {sorted(doc['metrics'])})")
+    out = {**existing, "metrics": dict(existing.get("metrics", {}))}
+    for name in only:
+        out["metrics"][name] = {**doc["metrics"][name], "added": doc["created"], "seeds_from": doc["seed_spread_from"]}
+    out["metrics"] = dict(sorted(out["metrics"].items()))
+    return out
 
 
 def write(doc: dict[str, Any], path: Path = MARGINS_FILE) -> Path:

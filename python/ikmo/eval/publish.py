@@ -25,7 +25,7 @@ README_ROWS = (("real", "real motions"), ("interpolation", "interpolation of the
                ("single-mechanism", "single mechanism (OmniControl-style)"), ("ours", "**ours**"),
                ("no-controlnet", "w/o Motion ControlNet"), ("no-optimization", "w/o Motion Optimization"),
                ("no-optimization@raw", "w/o Motion Optimization, sampler output (what the ControlNet carries)"))
-README_KEYS = ("fid", "r_precision_top3", "avg_err", "traj_err_50", "jerk", "foot_penetration", "inbetween_error_local")
+README_KEYS = ("fid", "r_precision_top3", "avg_err", "traj_err_50", "jerk", "foot_penetration", "feet_below_floor", "inbetween_error_local")
 
 
 def _cell(m: dict[str, Any] | None, digits: int) -> str:

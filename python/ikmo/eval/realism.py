@@ -5,7 +5,8 @@ control metrics (``controls.py``) judge the controlled frames; these judge the p
 motion itself and the frames *between* the controls:
 
 * :func:`jerk`, :func:`keyframe_jerk`: smoothness (third finite difference).
-* :func:`foot_contact_height`: feet sinking into or hovering above the floor ``y = 0``.
+* :func:`foot_contact_height`: planted feet sinking into or hovering above the floor ``y = 0``.
+* :func:`feet_below_floor`: feet through the floor on any frame, planted or swinging.
 * :func:`bone_length_cv`: bones that stretch over time (a rigid skeleton gives 0).
 * :func:`inbetween_errors`, :func:`interpolate_controls`: the LAFAN1 L2P idea (error on the
   uncontrolled frames against the real motion) and its "Interpolation" baseline.
@@ -30,6 +31,10 @@ from ikmo.skeleton import Skeleton, resolve
 
 #: Default speed (m/s, all three axes) below which the lowest foot joint counts as planted.
 CONTACT_SPEED = 0.5
+#: How far (m) under the floor a foot joint must be for :func:`feet_below_floor` to count its
+#: frame. Real takes have none under 0 (HumanML3D's processing puts a take's lowest joint on
+#: the floor); 1 cm leaves what a viewer cannot see.
+FLOOR_DEPTH_M = 0.01
 #: Frames either side of a keyframe that :func:`keyframe_jerk` looks at.
 KEYFRAME_WINDOW = 2
 
@@ -186,6 +191,23 @@ def foot_contact_height(
     if y.size == 0:
         return FootHeights(0.0, 0.0, 0.0)
     return FootHeights(float(np.maximum(-y, 0).mean()), float(np.maximum(y, 0).mean()), y.size / judged)
+
+
+def feet_below_floor(
+    joints: np.ndarray, skeleton: Skeleton | str, lengths: np.ndarray | list[int] | None = None, depth: float = FLOOR_DEPTH_M
+) -> float:
+    """The share of frames on which a foot joint (an ankle or a toe) is more than ``depth``
+    metres under the floor ``y = 0``, whatever the foot is doing. :func:`foot_contact_height`
+    judges planted frames only, so a toe that sweeps 4 cm through the floor at toe-off (fast,
+    hence not planted) is invisible to it and plain to anyone watching. 0 for real takes."""
+    skeleton = resolve(skeleton)
+    if not depth >= 0:
+        raise ShapeError(f"depth: expected a depth ≥ 0 in metres, got {depth}")
+    p = _joints(joints, "joints", skeleton) / skeleton.units_per_metre
+    lengths = _lengths(lengths, p.shape[0], p.shape[1])
+    feet = list(skeleton.feet_left) + list(skeleton.feet_right)
+    below = [(p[b, :n][:, feet, 1].min(axis=1) < -depth) for b, n in enumerate(lengths)]
+    return float(np.concatenate(below).mean())
 
 
 class BoneLengthCV(NamedTuple):

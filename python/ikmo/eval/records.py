@@ -23,7 +23,7 @@ from ikmo.skeleton import Skeleton
 #: sequences with a miss over 20/50 cm; Avg.err the mean distance, metres).
 CONTROL_KEYS = ("traj_err_20", "traj_err_50", "loc_err_20", "loc_err_50", "avg_err")
 PELVIS_KEYS = ("pelvis_traj_err_50", "pelvis_avg_err")
-REALISM_KEYS = ("skating_ratio", "jerk", "foot_penetration", "foot_float", "bone_cv", "keyframe_jerk")
+REALISM_KEYS = ("skating_ratio", "jerk", "foot_penetration", "foot_float", "feet_below_floor", "bone_cv", "keyframe_jerk")
 INBETWEEN_KEYS = ("inbetween_error", "inbetween_error_local")
 PER_MOTION_KEYS = (*CONTROL_KEYS, *PELVIS_KEYS, "pose_dist", *REALISM_KEYS, *INBETWEEN_KEYS)
 
@@ -68,14 +68,16 @@ def measure(joints: np.ndarray, real: np.ndarray, lengths: list[int], truth: Con
 
 def body_realism(joints: np.ndarray, lengths: list[int], skeleton: Skeleton) -> dict[str, np.ndarray]:
     """The realism metrics a motion has without any control: jerk, foot penetration and float,
-    bone-length CV per motion (``{name: [B]}``); real motions get them too (the noise floor)."""
-    per: dict[str, list[float]] = {k: [] for k in ("jerk", "foot_penetration", "foot_float", "bone_cv")}
+    feet below the floor, bone-length CV per motion (``{name: [B]}``); real motions get them too
+    (the noise floor)."""
+    per: dict[str, list[float]] = {k: [] for k in ("jerk", "foot_penetration", "foot_float", "feet_below_floor", "bone_cv")}
     for i, n in enumerate(int(v) for v in lengths):
         m = joints[i : i + 1, :n]
         per["jerk"].append(realism.jerk(m, skeleton) if n >= 4 else np.nan)
         feet = realism.foot_contact_height(m, skeleton) if n >= 2 else realism.FootHeights(np.nan, np.nan, 0.0)
         per["foot_penetration"].append(feet.penetration)
         per["foot_float"].append(feet.floating)
+        per["feet_below_floor"].append(realism.feet_below_floor(m, skeleton))
         per["bone_cv"].append(realism.bone_length_cv(m, skeleton).mean)
     return {k: np.asarray(v, dtype=np.float64) for k, v in per.items()}
 

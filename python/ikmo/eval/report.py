@@ -16,7 +16,7 @@ from typing import Any
 from ikmo.eval import tables
 from ikmo.utils.atomic import atomic_path, write_text_atomic
 
-CSV_METRICS = [*tables.FULL_KEYS, "kid", "jerk", "foot_penetration", "foot_float", "bone_cv", "inbetween_error", "inbetween_error_local"]
+CSV_METRICS = [*tables.FULL_KEYS, "kid", "jerk", "foot_penetration", "foot_float", "feet_below_floor", "bone_cv", "inbetween_error", "inbetween_error_local"]
 
 
 def write_csv(results: dict[str, Any], path: Path) -> None:
@@ -37,7 +37,7 @@ def write_csv(results: dict[str, Any], path: Path) -> None:
 
 
 MAIN_KEYS = ["fid", "kid", "r_precision_top3", "r_precision_top1", "diversity", "avg_err", "pose_dist", "multimodality"]
-REALISM_KEYS = ["skating_ratio", "jerk", "foot_penetration", "foot_float", "bone_cv", "keyframe_jerk"]
+REALISM_KEYS = ["skating_ratio", "jerk", "foot_penetration", "foot_float", "feet_below_floor", "bone_cv", "keyframe_jerk"]
 INBETWEEN_KEYS = ["inbetween_error_local", "inbetween_error"]
 #: The sampler's output: what the learned parts meet of the controls by themselves, and how it moves.
 RAW_KEYS = [*MAIN_KEYS, "traj_err_50", *REALISM_KEYS[:3], "keyframe_jerk", *INBETWEEN_KEYS]

@@ -488,9 +488,9 @@ def _summary(per_seed: list[float], reps: np.ndarray, spread: bool = False) -> d
 
 #: Metrics compared between rows (the report's tests and the Holm family).
 COMPARE_KEYS = ("fid", "kid", "r_precision_top3", "r_precision_top1", "diversity", "avg_err", "traj_err_50", "pose_dist",
-                "skating_ratio", "jerk", "foot_penetration", "foot_float", "bone_cv", "keyframe_jerk",
+                "skating_ratio", "jerk", "foot_penetration", "foot_float", "feet_below_floor", "bone_cv", "keyframe_jerk",
                 "inbetween_error_local", "inbetween_error")
-REALISM_COMPARE = ("jerk", "foot_penetration", "foot_float", "bone_cv", "keyframe_jerk", "skating_ratio")
+REALISM_COMPARE = ("jerk", "foot_penetration", "foot_float", "feet_below_floor", "bone_cv", "keyframe_jerk", "skating_ratio")
 
 
 def comparisons(agg: Aggregator, rows: list[RowData], margins: dict[str, float]) -> list[dict[str, Any]]:
@@ -621,6 +621,9 @@ def evaluate(
         got = store.load(name)
         if got is not None and str(got.get("weights_id", "")) != weights[m.variant]:
             got = None  # made with other weights of this method: a retrained model or variant
+        if got is not None and not name.endswith("-mm") and any(f"{stage}.m.{k}" not in got for stage in ("finished", "raw")
+                                                                 for k in records.PER_MOTION_KEYS):
+            got = None  # made before a metric was added: measured again
         if got is None:
             t0 = time.time()
             got = make()

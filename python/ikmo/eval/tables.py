@@ -44,6 +44,7 @@ COLUMNS: dict[str, tuple[str, str, int]] = {
     "jerk": ("Jerk (m/frame³) →", "real", 5),
     "foot_penetration": ("Foot penetration (m) ↓", "down", 4),
     "foot_float": ("Foot float (m) ↓", "down", 4),
+    "feet_below_floor": ("Feet below floor (share of frames) ↓", "down", 4),
     "bone_cv": ("Bone-length CV ↓", "down", 4),
     "inbetween_error": ("In-between error, global (m) ↓", "down", 4),
     "inbetween_error_local": ("In-between error, pelvis-relative (m) ↓", "down", 4),

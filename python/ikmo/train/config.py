@@ -141,31 +141,63 @@ class TrainConfig:
         return replace(self, **{k: v for k, v in overrides.items() if v is not None})
 
 
+def _read_mapping(p: Path) -> dict[str, Any]:
+    """One config file's own mapping (``extends`` not yet followed)."""
+    if not p.is_file():
+        raise ConfigError(f"{p}: no such config file")
+    text = p.read_text()
+    try:
+        if p.suffix in (".yaml", ".yml"):
+            data = yaml.safe_load(text) or {}
+        elif p.suffix == ".toml":
+            data = tomllib.loads(text)
+        elif p.suffix == ".json":
+            data = json.loads(text)
+        else:
+            raise ConfigError(f"{p}: expected a .yaml, .toml or .json file")
+    except (yaml.YAMLError, tomllib.TOMLDecodeError, json.JSONDecodeError) as e:
+        raise ConfigError(f"{p}: cannot parse: {e}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{p}: expected a mapping at the top level")
+    return data
+
+
+def _merged(parent: dict[str, Any], child: dict[str, Any]) -> dict[str, Any]:
+    """``child`` over ``parent``; a mapping in both (``control``) is merged key by key."""
+    out = dict(parent)
+    for key, value in child.items():
+        out[key] = _merged(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def read_config_file(path: str | Path, _chain: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """A config file's options with its ``extends:`` chain followed: ``extends: other.yaml``
+    (relative to the file) takes every option of that file, and this file's own options
+    override them, so an experiment that changes one thing says only that thing."""
+    p = Path(path)
+    data = _read_mapping(p)
+    parent = data.pop("extends", None)
+    if parent is None:
+        return data
+    if not isinstance(parent, str) or not parent:
+        raise ConfigError(f"{p}: extends: expected the path of another config file, got {parent!r}")
+    q = (p.parent / os.path.expandvars(os.path.expanduser(parent))).resolve()
+    chain = (*_chain, p.resolve())
+    if q in chain:
+        raise ConfigError(f"{p}: extends {parent} makes a cycle: {' -> '.join(c.name for c in (*chain, q))}")
+    return _merged(read_config_file(q, chain), data)
+
+
 def load_train_config(path: str | Path | None, **overrides: Any) -> TrainConfig:
-    """Read a ``.yaml``/``.yml``/``.toml``/``.json`` config (if given), then apply flags."""
+    """Read a ``.yaml``/``.yml``/``.toml``/``.json`` config (if given; ``extends:`` followed,
+    :func:`read_config_file`), then apply flags."""
     data: dict[str, Any] = {}
     if path is not None:
-        p = Path(path)
-        if not p.is_file():
-            raise ConfigError(f"{p}: no such config file")
-        text = p.read_text()
-        try:
-            if p.suffix in (".yaml", ".yml"):
-                data = yaml.safe_load(text) or {}
-            elif p.suffix == ".toml":
-                data = tomllib.loads(text)
-            elif p.suffix == ".json":
-                data = json.loads(text)
-            else:
-                raise ConfigError(f"{p}: expected a .yaml, .toml or .json file")
-        except (yaml.YAMLError, tomllib.TOMLDecodeError, json.JSONDecodeError) as e:
-            raise ConfigError(f"{p}: cannot parse: {e}") from None
-        if not isinstance(data, dict):
-            raise ConfigError(f"{p}: expected a mapping at the top level")
+        data = read_config_file(path)
         known = {f.name for f in fields(TrainConfig)}
         unknown = set(data) - known
         if unknown:
-            raise ConfigError(f"{p}: unknown option(s) {sorted(unknown)}; known: {sorted(known)}")
+            raise ConfigError(f"{path}: unknown option(s) {sorted(unknown)}; known: {sorted(known)}")
     for key in ("data", "out", "base"):  # ~ and $VARS in paths, so one file works on every machine
         if isinstance(data.get(key), str):
             data[key] = os.path.expandvars(os.path.expanduser(data[key]))
