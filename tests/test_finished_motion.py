@@ -226,3 +226,24 @@ def test_pinning_the_pelvis_keeps_the_height_a_keyframe_gives_it(shared: Path) -
     assert np.abs(finished[traj_mask, 0] - traj[traj_mask]).max() < 0.01
     assert abs(finished[50, 0, 1] - motion[50, 0, 1]) < 0.01
     assert finished[45, 0, 1] - motion[45, 0, 1] > 0.03  # the frames nearer a point still follow it
+
+
+def test_finishing_lifts_sunk_feet_out_of_the_floor_unless_told_not_to(shared: Path) -> None:
+    """A sampler output standing 3 cm too low (planted feet in the floor): the finished motion
+    has no foot under it, and ``FinishOptions(floor=False)`` leaves the feet where they were."""
+    from ikmo.finish import FinishOptions, finish_motion
+
+    path = shared / "reference" / "humanml3d" / "new_joints" / "012314.npy"
+    if not path.is_file():
+        pytest.skip(f"needs {path}")
+    joints = np.load(path)[:81].astype(np.float32)
+    features = kinematics.features_from_joints(joints)
+    features[:, HUMANML3D.slices.root_height] -= 0.03
+    ric = HUMANML3D.slices.ric
+    features[:, ric] = (features[:, ric].reshape(len(features), -1, 3) - np.array([0, 0.03, 0], np.float32)).reshape(len(features), -1)
+    feet = list(HUMANML3D.feet_left) + list(HUMANML3D.feet_right)
+    _, lifted = finish_motion(features, HUMANML3D)
+    _, left = finish_motion(features, HUMANML3D, options=FinishOptions(floor=False))
+    assert lifted[:, feet, 1].min() > -1e-3
+    assert left[:, feet, 1].min() < -0.02
+    np.testing.assert_allclose(lifted[:, 0], left[:, 0], atol=1e-6)  # the pelvis is not what moves

@@ -204,13 +204,13 @@ def test_a_config_extends_another_and_says_only_what_changes(tmp_path) -> None:
     assert cfg.control == {"mode": "dual", "pose_rotation_deg": 0.0}  # a mapping is merged key by key
     assert load_train_config(child, seed=5).seed == 5  # flags still win
     child.write_text("extends: child.yaml\n")
-    with pytest.raises(ConfigError, match="makes a cycle: child.yaml -> child.yaml"):
+    with pytest.raises(ConfigError, match=r"makes a cycle: child\.yaml -> child\.yaml"):
         load_train_config(child)
     child.write_text("extends: [recipes/parent.yaml]\n")
     with pytest.raises(ConfigError, match="extends: expected the path of another config file"):
         load_train_config(child)
     child.write_text("extends: recipes/missing.yaml\n")
-    with pytest.raises(ConfigError, match="missing.yaml: no such config file"):
+    with pytest.raises(ConfigError, match=r"missing\.yaml: no such config file"):
         load_train_config(child)
     child.write_text("extends: recipes/parent.yaml\nlrr: 1\n")
     with pytest.raises(ConfigError, match=r"child.yaml: unknown option\(s\) \['lrr'\]"):

@@ -70,6 +70,9 @@ class FinishOptions:
     """Which optional finishing steps run (the rigid fit and the features always do)."""
 
     foot_cleanup: bool = True
+    # The foot clean-up's last step: lift any ankle or toe out of the floor y = 0 (flat ground,
+    # as the training data's; off for a motion meant for uneven ground).
+    floor: bool = True
     # λ of the jitter removal (ikmo.smoothing; HumanML3D, whose feet it can hold) and of the legs'
     # smoothing after the foot clean-up (LEG_SMOOTHING λ for the feet, λ for the knees); 0: both off.
     smoothing: float = SMOOTHING
@@ -436,7 +439,8 @@ def finish_motion(
             if mask is not None:
                 fixed |= np.asarray(mask, bool)[:, list(LEG_JOINTS)].any(axis=-1)
         joints = fix_foot_skating(joints, features[:, skeleton.slices.contacts], skeleton=skeleton, fixed=fixed,
-                                  smoothing=LEG_SMOOTHING * opts.smoothing, knee_smoothing=opts.smoothing)
+                                  smoothing=LEG_SMOOTHING * opts.smoothing, knee_smoothing=opts.smoothing,
+                                  floor=0.0 if opts.floor else None)
     return features_for_joints(joints, features, skeleton), joints
 
 

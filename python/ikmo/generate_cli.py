@@ -40,7 +40,7 @@ def generate(
     controlnet: bool = typer.Option(True, "--controlnet/--no-controlnet", help="Use the Motion ControlNet."),
     optimization: bool = typer.Option(True, "--optimization/--no-optimization", help="Use Motion Optimization."),
     foot_plant: bool = typer.Option(True, "--foot-plant/--no-foot-plant", help="Sampler's last stage: hold grounded feet still in the features; pelvis and keyframes untouched."),
-    foot_cleanup: bool = typer.Option(True, "--foot-cleanup/--no-foot-cleanup", help="Finishing: pin planted feet (two-bone IK); the pelvis path and keyframe frames are untouched."),
+    foot_cleanup: bool = typer.Option(True, "--foot-cleanup/--no-foot-cleanup", help="Finishing: pin planted feet (two-bone IK) and lift any foot out of the floor; the pelvis path and keyframe frames are untouched."),
     smoothing: float = typer.Option(SMOOTHING, "--smoothing", min=0.0, max=1e4, help="Finishing: strength λ of the jitter removal that holds the controls and grounded feet, and of the legs' smoothing after the foot clean-up (3λ for the feet; 0: both off)."),
     threads: int = typer.Option(0, "--threads", help="CPU threads (0: default)."),
     server: str = typer.Option(None, "--server", help="Generate on a running `ikmo serve` at this URL (e.g. http://127.0.0.1:8765)."),
