@@ -40,7 +40,7 @@ MAIN_KEYS = ["fid", "kid", "r_precision_top3", "r_precision_top1", "diversity", 
 REALISM_KEYS = ["skating_ratio", "jerk", "foot_penetration", "foot_float", "feet_below_floor", "bone_cv", "keyframe_jerk"]
 INBETWEEN_KEYS = ["inbetween_error_local", "inbetween_error"]
 #: The sampler's output: what the learned parts meet of the controls by themselves, and how it moves.
-RAW_KEYS = [*MAIN_KEYS, "traj_err_50", *REALISM_KEYS[:3], "keyframe_jerk", *INBETWEEN_KEYS]
+RAW_KEYS = [*MAIN_KEYS, "traj_err_50", *REALISM_KEYS[:3], "feet_below_floor", "keyframe_jerk", *INBETWEEN_KEYS]
 
 
 def _row_label(res: dict[str, Any], key: str) -> str:
