@@ -272,6 +272,12 @@ def test_kept_shards_are_reused_per_method_by_the_weights_it_reads(data, model, 
     assert ours(again) == ours(first)
     nudge(main)  # the main checkpoint (the base every variant runs on)
     assert run()["timing"]["resumed_shards"] == 0
+    # Another build of the code that makes the motions (a finishing step changed) reuses none.
+    import ikmo.eval.runner as runner_module
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(runner_module, "code_fingerprint", lambda: "another build")
+        assert run()["timing"]["resumed_shards"] == 0
     # A shard made before a metric was added lacks it: that shard is measured again, the rest kept.
     stale = sorted(work.glob("*/ours-*.npz"))[0]
     with np.load(stale) as z:
@@ -409,3 +415,21 @@ def test_a_base_alone_gives_the_no_controlnet_row_of_the_checkpoint_built_on_it(
     rows = {r["method"]: r["metrics"] for r in alone["rows"]}
     assert "no-controlnet" in rows and not alone["skipped"]
     assert rows == {r["method"]: r["metrics"] for r in built["rows"]}
+
+
+def test_the_code_fingerprint_follows_the_generation_code_only(tmp_path) -> None:
+    from ikmo.eval.shards import code_fingerprint
+
+    pkg = tmp_path / "ikmo"
+    for rel in ("finish.py", "eval/records.py", "eval/report.py", "train/loop.py", "generate_cli.py"):
+        (pkg / rel).parent.mkdir(parents=True, exist_ok=True)
+        (pkg / rel).write_text(f"# {rel}\n")
+    first = code_fingerprint(pkg)
+    for rel in ("eval/report.py", "train/loop.py", "generate_cli.py"):  # presentation, training, a command line
+        (pkg / rel).write_text("# edited\n")
+        assert code_fingerprint(pkg) == first, rel
+    for rel in ("finish.py", "eval/records.py"):  # a finishing step, a metric
+        (pkg / rel).write_text("# edited\n")
+        changed = code_fingerprint(pkg)
+        assert changed != first, rel
+        first = changed

@@ -36,7 +36,7 @@ from ikmo.control import SPARSITY_LEVELS, Controls, frames_for_level
 from ikmo.errors import DataError
 from ikmo.eval import records, stats
 from ikmo.eval.protocol import OURS, EvalProtocol
-from ikmo.eval.shards import ShardStore, identity
+from ikmo.eval.shards import ShardStore, code_fingerprint, identity
 from ikmo.skeleton import Skeleton
 
 #: The settings of OmniControl's cross-joint table: one joint each, and a random pair.
@@ -180,7 +180,7 @@ def evaluate_cross_joint(model: str | os.PathLike[str] | None, data: str | os.Pa
     ref = stats.Reference(ref_emb)
     ident = identity({"model": str(model_path.resolve()), "weights": _weights_stamp(model_path), "data": fp,
                       "evaluator": ev.identity, "protocol": protocol.to_dict(), "items": items, "kind": "cross-joint",
-                      "generation": protocol.generation().to_dict()})  # a changed default schedule reuses no shard
+                      "generation": protocol.generation().to_dict(), "code": code_fingerprint()})  # a changed default schedule or build reuses no shard
     store = ShardStore(work_dir, ident)
     pipe = pipes.get(None)
     cells = [(s, lv) for s in protocol.settings for lv in protocol.levels]

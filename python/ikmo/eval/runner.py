@@ -37,7 +37,7 @@ from ikmo.eval.distributed import Ranks, gather
 from ikmo.eval.evaluator import Evaluator, dataset_fingerprint, fingerprint_key
 from ikmo.eval.protocol import EvalProtocol, Method
 from ikmo.eval.selection import ItemInfo, item_infos, stratified_items
-from ikmo.eval.shards import ShardStore, identity
+from ikmo.eval.shards import ShardStore, code_fingerprint, identity
 from ikmo.paths import cache_dir
 from ikmo.utils.atomic import atomic_path
 from ikmo.utils.digest import file_sha256
@@ -597,7 +597,7 @@ def evaluate(
     # The weights are checked per shard (``weights_id``), each method against the files it reads,
     # so retraining one variant or editing the model card keeps the other methods' shards.
     ident = identity({"model": str(model_path.resolve()), "model_config": pipes.main.model_cfg.to_dict(), "data": fp,
-                      "evaluator": ev.identity, "protocol": protocol.to_dict(), "items": items})
+                      "evaluator": ev.identity, "protocol": protocol.to_dict(), "items": items, "code": code_fingerprint()})
     store = ShardStore(Path(work_dir) if work_dir is not None else None, ident)
     shards = plan_shards(runnable, protocol, n)
     mm_methods = [m for m in runnable if m.key in protocol.mm_methods and protocol.mm_motions > 0]
