@@ -52,7 +52,7 @@ def per_seed(joints: np.ndarray, skeleton) -> dict[str, list[float]]:
     return {
         "feet_below_floor": [realism.feet_below_floor(m, skeleton) for m in joints],
         "deepest_m": [float(m[:, feet, 1].min()) for m in joints],
-        "skating_ratio": [float(np.asarray(kinematics.skating_ratio(m[None], skeleton=skeleton)).reshape(-1)[0]) for m in joints],
+        "skating_ratio": np.asarray(kinematics.skating_ratio(joints, skeleton=skeleton), np.float64).tolist(),
         "foot_float_m": [realism.foot_contact_height(m, skeleton).floating for m in joints],
     }
 

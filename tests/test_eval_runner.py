@@ -272,18 +272,13 @@ def test_kept_shards_are_reused_per_method_by_the_weights_it_reads(data, model, 
     assert ours(again) == ours(first)
     nudge(main)  # the main checkpoint (the base every variant runs on)
     assert run()["timing"]["resumed_shards"] == 0
-    # Another build of the code that makes the motions (a finishing step changed) reuses none.
+    # Another build of the code that makes or measures the motions (a finishing step changed, a
+    # metric added) reuses none.
     import ikmo.eval.runner as runner_module
 
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(runner_module, "code_fingerprint", lambda: "another build")
         assert run()["timing"]["resumed_shards"] == 0
-    # A shard made before a metric was added lacks it: that shard is measured again, the rest kept.
-    stale = sorted(work.glob("*/ours-*.npz"))[0]
-    with np.load(stale) as z:
-        kept = {k: z[k] for k in z.files if not k.endswith(".m.feet_below_floor")}
-    np.savez(stale, **kept)
-    assert run()["timing"]["resumed_shards"] == sum(count.values()) - 1
 
 
 

@@ -621,9 +621,6 @@ def evaluate(
         got = store.load(name)
         if got is not None and str(got.get("weights_id", "")) != weights[m.variant]:
             got = None  # made with other weights of this method: a retrained model or variant
-        if got is not None and not name.endswith("-mm") and any(f"{stage}.m.{k}" not in got for stage in ("finished", "raw")
-                                                                 for k in records.PER_MOTION_KEYS):
-            got = None  # made before a metric was added: measured again
         if got is None:
             t0 = time.time()
             got = make()
